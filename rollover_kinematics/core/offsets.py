@@ -1,0 +1,90 @@
+"""Offset (bias) correction over a quiet window (METHOD.md, procedure step 1).
+
+gyro bias = window mean of the rates; accelerometer bias = window mean minus the gravity
+reading that the initial attitude implies, R0^T (0, 0, g) (specific force, REP-145), so that
+a tilt such as the dolly's 23 deg is not removed as if it were an offset.
+Modes of the initial attitude:
+- `fixed`: from `initial_orientation_rpy_deg` (ZYX roll, pitch, yaw);
+- `level`: roll and pitch from the window-mean accelerometer, yaw 0, no accelerometer
+  bias (the window mean is taken as pure gravity).
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from rollover_kinematics.core import quaternion as quat
+
+ORIENTATION_MODES = ('fixed', 'level')
+MIN_WINDOW_SAMPLES = 10
+
+
+class OffsetError(ValueError):
+    """The bias window cannot be used as asked."""
+
+
+class Offsets(NamedTuple):
+    """What offset correction found."""
+
+    gyro_bias: np.ndarray        # rad/s (3,), base_link
+    accel_bias: np.ndarray       # m/s^2 (3,), base_link
+    q_world_base0: np.ndarray    # initial attitude (4,), scalar first
+    window_samples: int          # samples averaged
+    gyro_window_std: np.ndarray   # rad/s (3,): motion or noise inside the window
+    accel_window_std: np.ndarray  # m/s^2 (3,)
+
+
+def window_mask(t_s: np.ndarray, window_s: tuple[float, float]) -> np.ndarray:
+    """Samples with window[0] <= t - t[0] <= window[1] (seconds from the first sample)."""
+    start, end = window_s
+    if not end > start:
+        raise OffsetError(f'bias_window_s must be [start, end] with end > start, got {list(window_s)}')
+    elapsed = np.asarray(t_s, dtype=float) - float(t_s[0])
+    if start < 0 or end > elapsed[-1] + 1e-9:
+        raise OffsetError(f'bias_window_s {list(window_s)} lies outside the data, which span '
+                          f'0 to {elapsed[-1]:.6g} s from the first sample')
+    mask = (elapsed >= start - 1e-12) & (elapsed <= end + 1e-12)
+    if mask.sum() < MIN_WINDOW_SAMPLES:
+        raise OffsetError(f'bias_window_s {list(window_s)} holds {int(mask.sum())} samples; '
+                          f'at least {MIN_WINDOW_SAMPLES} are needed')
+    return mask
+
+
+def level_rpy(mean_specific_force: np.ndarray) -> tuple[float, float, float]:
+    """Roll, pitch (rad) of a body at rest reading `mean_specific_force` (m/s^2); yaw 0.
+
+    At rest f = g (-sin pitch, sin roll cos pitch, cos roll cos pitch) in base_link.
+    """
+    fx, fy, fz = (float(v) for v in mean_specific_force)
+    return math.atan2(fy, fz), math.atan2(-fx, math.hypot(fy, fz)), 0.0
+
+
+def estimate_offsets(t_s: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
+                     window_s: tuple[float, float], mode: str = 'fixed',
+                     initial_rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                     gravity: float = 9.80665) -> Offsets:
+    """Biases and initial attitude from the samples inside `window_s`.
+
+    `gyro` rad/s and `accel` m/s^2 specific force, (N, 3), base_link; `t_s` (N,) in s.
+    """
+    mask = window_mask(t_s, window_s)
+    gyro_window = np.asarray(gyro, dtype=float)[mask]
+    accel_window = np.asarray(accel, dtype=float)[mask]
+    accel_mean = accel_window.mean(axis=0)
+    if mode == 'fixed':
+        roll, pitch, yaw = np.radians(np.asarray(initial_rpy_deg, dtype=float))
+        q0 = quat.from_rpy(roll, pitch, yaw)
+        expected = quat.rotate_inverse(q0, np.array([0.0, 0.0, gravity]))
+        accel_bias = accel_mean - expected
+    elif mode == 'level':
+        q0 = quat.from_rpy(*level_rpy(accel_mean))
+        accel_bias = np.zeros(3)
+    else:
+        raise OffsetError(f"initial_orientation_mode must be one of {', '.join(ORIENTATION_MODES)}, "
+                          f'got {mode!r}')
+    return Offsets(gyro_bias=gyro_window.mean(axis=0), accel_bias=accel_bias,
+                   q_world_base0=q0, window_samples=int(mask.sum()),
+                   gyro_window_std=gyro_window.std(axis=0),
+                   accel_window_std=accel_window.std(axis=0))

@@ -1,0 +1,53 @@
+"""Parameters of the reconstruction (one record shared by the batch command and the nodes)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+from rollover_kinematics.core.attitude import INTEGRATORS
+from rollover_kinematics.core.offsets import ORIENTATION_MODES
+
+
+@dataclass(frozen=True)
+class ReconstructionParams:
+    """What the method needs besides the data (METHOD.md). Units are SI unless named."""
+
+    gravity: float = 9.80665                                   # m/s^2
+    initial_orientation_mode: str = 'fixed'                    # 'fixed' | 'level'
+    initial_orientation_rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)  # ZYX, deg
+    initial_velocity_world: tuple[float, float, float] = (0.0, 0.0, 0.0)      # m/s, world ENU
+    bias_window_s: tuple[float, float] = (0.0, 0.1)            # s from the first sample
+    accel_cfc: float = 60.0                                    # SAE J211 class, accelerations
+    gyro_cfc: float = 1000.0                                   # SAE J211 class, angular rates
+    integrator: str = 'rk4'                                    # 'rk4' | 'exp'
+
+    def __post_init__(self) -> None:
+        if self.initial_orientation_mode not in ORIENTATION_MODES:
+            raise ValueError(f"initial_orientation_mode must be one of "
+                             f"{', '.join(ORIENTATION_MODES)}, got {self.initial_orientation_mode!r}")
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, "
+                             f'got {self.integrator!r}')
+        if not self.gravity > 0:
+            raise ValueError(f'gravity must be positive, got {self.gravity!r}')
+        for name in ('accel_cfc', 'gyro_cfc'):
+            if not getattr(self, name) > 0:
+                raise ValueError(f'{name} must be positive, got {getattr(self, name)!r}')
+        start, end = self.bias_window_s
+        if not (0 <= start < end):
+            raise ValueError(f'bias_window_s must be [start, end] with 0 <= start < end, '
+                             f'got {list(self.bias_window_s)}')
+
+
+PARAM_DESCRIPTIONS: dict[str, str] = {
+    'gravity': 'gravitational acceleration, m/s^2',
+    'initial_orientation_mode': "initial attitude: 'fixed' (initial_orientation_rpy_deg) or "
+                                "'level' (roll/pitch from the bias-window accelerometer mean)",
+    'initial_orientation_rpy_deg': 'initial ZYX roll, pitch, yaw in deg (fixed mode)',
+    'initial_velocity_world': 'initial CG velocity [x, y, z] in m/s, world ENU',
+    'bias_window_s': 'quiet window [start, end] in s from the first sample, for offsets',
+    'accel_cfc': 'SAE J211 channel frequency class of the accelerations',
+    'gyro_cfc': 'SAE J211 channel frequency class of the angular rates',
+    'integrator': "attitude integrator: 'rk4' (the paper's) or 'exp' (rotation vector)",
+}
+
+PARAM_NAMES = tuple(f.name for f in fields(ReconstructionParams))

@@ -1,0 +1,222 @@
+"""The whole method on arrays: raw -> conditioned -> kinematics (METHOD.md procedure).
+
+`Conditioner` (offset correction + CFC filters) and `KinematicsIntegrator` (attitude,
+gravity removal, velocity, displacement) are streaming state objects; `reconstruct` runs
+both over whole arrays, so the batch command and the nodes compute the same thing.
+Frames: inputs and body outputs in base_link (REP-103 FLU), world outputs in world ENU.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from rollover_kinematics.core import quaternion as quat
+from rollover_kinematics.core.attitude import AttitudeIntegrator
+from rollover_kinematics.core.cfc import (CausalCfcFilter, ZeroPhaseCfcStream, cfc_filter,
+                                          check_cfc_rate)
+from rollover_kinematics.core.navigation import TrapezoidIntegrator, remove_gravity
+from rollover_kinematics.core.offsets import Offsets, estimate_offsets
+from rollover_kinematics.core.params import ReconstructionParams
+
+FILTER_MODES = ('zero_phase', 'causal')
+
+
+class ImuSamples(NamedTuple):
+    """IMU samples at the CG: stamps and base_link vectors."""
+
+    stamps_ns: np.ndarray   # int64 (N,), header stamps
+    gyro: np.ndarray        # rad/s (N, 3), base_link
+    accel: np.ndarray       # m/s^2 (N, 3), specific force, base_link
+
+
+class Kinematics(NamedTuple):
+    """CG kinematics at each sample."""
+
+    stamps_ns: np.ndarray       # int64 (N,)
+    q_world_base: np.ndarray    # (N, 4) scalar first
+    rpy: np.ndarray             # rad (N, 3), ZYX roll, pitch, yaw
+    position_world: np.ndarray  # m (N, 3), CG, world ENU, zero at the first sample
+    velocity_world: np.ndarray  # m/s (N, 3)
+    velocity_base: np.ndarray   # m/s (N, 3), CG velocity in base_link
+    accel_world: np.ndarray     # m/s^2 (N, 3), gravity-free
+    accel_base: np.ndarray      # m/s^2 (N, 3), gravity-free, base_link
+    gyro_base: np.ndarray       # rad/s (N, 3), conditioned rates, base_link
+
+
+class Reconstruction(NamedTuple):
+    """Everything the offline reconstruction produces."""
+
+    conditioned: ImuSamples
+    kinematics: Kinematics
+    offsets: Offsets
+    sample_rate_hz: float
+
+
+def stamps_to_seconds(stamps_ns: np.ndarray, origin_ns: int) -> np.ndarray:
+    """Seconds since `origin_ns` (float64; int arithmetic first to keep ns precision)."""
+    return (np.asarray(stamps_ns, dtype=np.int64) - np.int64(origin_ns)) * 1e-9
+
+
+def nominal_rate_hz(stamps_ns: np.ndarray) -> float:
+    """Sample rate from the median stamp step, Hz."""
+    steps = np.diff(np.asarray(stamps_ns, dtype=np.int64))
+    if steps.size == 0 or np.median(steps) <= 0:
+        raise ValueError('cannot tell the sample rate: fewer than two increasing stamps')
+    return 1e9 / float(np.median(steps))
+
+
+def correct_offsets(samples: ImuSamples, offsets: Offsets) -> ImuSamples:
+    """Samples with the biases subtracted."""
+    return ImuSamples(samples.stamps_ns, samples.gyro - offsets.gyro_bias,
+                      samples.accel - offsets.accel_bias)
+
+
+def condition(samples: ImuSamples, params: ReconstructionParams,
+              rate_hz: float | None = None) -> tuple[ImuSamples, Offsets]:
+    """Offset correction and phaseless CFC filtering of whole records."""
+    rate = nominal_rate_hz(samples.stamps_ns) if rate_hz is None else rate_hz
+    check_cfc_rate(params.accel_cfc, rate)
+    check_cfc_rate(params.gyro_cfc, rate)
+    t_s = stamps_to_seconds(samples.stamps_ns, samples.stamps_ns[0])
+    offsets = estimate_offsets(t_s, samples.gyro, samples.accel, params.bias_window_s,
+                               params.initial_orientation_mode,
+                               params.initial_orientation_rpy_deg, params.gravity)
+    corrected = correct_offsets(samples, offsets)
+    conditioned = ImuSamples(samples.stamps_ns,
+                             cfc_filter(corrected.gyro, params.gyro_cfc, rate),
+                             cfc_filter(corrected.accel, params.accel_cfc, rate))
+    return conditioned, offsets
+
+
+class KinematicsIntegrator:
+    """Attitude, gravity removal, velocity and displacement, chunk by chunk.
+
+    Time is measured from `origin_ns` (the first sample's stamp); the first sample pushed
+    gets the initial attitude, the initial velocity and zero displacement.
+    """
+
+    def __init__(self, params: ReconstructionParams, q_world_base0: np.ndarray,
+                 origin_ns: int) -> None:
+        self.params = params
+        self.origin_ns = int(origin_ns)
+        self._attitude = AttitudeIntegrator(q_world_base0, params.integrator)
+        self._velocity = TrapezoidIntegrator(np.asarray(params.initial_velocity_world, float))
+        self._position = TrapezoidIntegrator(np.zeros(3))
+
+    def push(self, conditioned: ImuSamples) -> Kinematics:
+        """Kinematics of the chunk's samples."""
+        t_s = stamps_to_seconds(conditioned.stamps_ns, self.origin_ns)
+        q_world_base = self._attitude.push(t_s, conditioned.gyro)
+        inertial = remove_gravity(q_world_base, conditioned.accel, self.params.gravity)
+        velocity_world = self._velocity.push(t_s, inertial.accel_world)
+        position_world = self._position.push(t_s, velocity_world)
+        return Kinematics(
+            stamps_ns=np.asarray(conditioned.stamps_ns, dtype=np.int64),
+            q_world_base=q_world_base, rpy=quat.to_rpy(q_world_base),
+            position_world=position_world, velocity_world=velocity_world,
+            velocity_base=quat.rotate_inverse(q_world_base, velocity_world),
+            accel_world=inertial.accel_world, accel_base=inertial.accel_base,
+            gyro_base=np.asarray(conditioned.gyro, dtype=float))
+
+
+def reconstruct(samples: ImuSamples, params: ReconstructionParams) -> Reconstruction:
+    """The paper's three steps over whole records."""
+    rate = nominal_rate_hz(samples.stamps_ns)
+    conditioned, offsets = condition(samples, params, rate)
+    integrator = KinematicsIntegrator(params, offsets.q_world_base0, samples.stamps_ns[0])
+    return Reconstruction(conditioned, integrator.push(conditioned), offsets, rate)
+
+
+class Conditioner:
+    """Streaming offset correction and CFC filtering.
+
+    Buffers samples until the bias window has passed, estimates the offsets on it (as
+    `condition` does), then streams. `filter_mode`:
+    - `zero_phase`: equals the offline phaseless filter (to about 1e-9 of the signal's range
+      with the default look-ahead), output delayed by the look-ahead;
+    - `causal`: forward section only, no look-ahead (for live use; it lags the signal).
+    """
+
+    def __init__(self, params: ReconstructionParams, rate_hz: float,
+                 filter_mode: str = 'zero_phase', lag_samples: int | None = None) -> None:
+        if filter_mode not in FILTER_MODES:
+            raise ValueError(f"filter_mode must be one of {', '.join(FILTER_MODES)}, "
+                             f'got {filter_mode!r}')
+        check_cfc_rate(params.accel_cfc, rate_hz)
+        check_cfc_rate(params.gyro_cfc, rate_hz)
+        self.params = params
+        self.rate_hz = rate_hz
+        self.filter_mode = filter_mode
+        if filter_mode == 'zero_phase':
+            self._gyro_filter = ZeroPhaseCfcStream(params.gyro_cfc, rate_hz, 3, lag_samples)
+            self._accel_filter = ZeroPhaseCfcStream(params.accel_cfc, rate_hz, 3, lag_samples)
+            lag = max(self._gyro_filter.lag_samples, self._accel_filter.lag_samples)
+            self._gyro_filter.lag_samples = self._accel_filter.lag_samples = lag
+        else:
+            self._gyro_filter = CausalCfcFilter(params.gyro_cfc, rate_hz, 3)
+            self._accel_filter = CausalCfcFilter(params.accel_cfc, rate_hz, 3)
+        self.offsets: Offsets | None = None
+        self._pending: list[ImuSamples] = []
+        self._stamps: list[np.ndarray] = []   # stamps in, not yet out (zero-phase delay)
+
+    @property
+    def lag_samples(self) -> int:
+        """Look-ahead of the zero-phase filter in samples (0 when causal)."""
+        return getattr(self._gyro_filter, 'lag_samples', 0)
+
+    def push(self, samples: ImuSamples) -> ImuSamples:
+        """Feed raw samples; returns the conditioned samples now ready (maybe none)."""
+        if self.offsets is None:
+            self._pending.append(samples)
+            buffered = _concat(self._pending)
+            t_s = stamps_to_seconds(buffered.stamps_ns, buffered.stamps_ns[0])
+            if t_s[-1] <= self.params.bias_window_s[1]:
+                return _empty()
+            self._pending = []
+            self.offsets = estimate_offsets(
+                t_s, buffered.gyro, buffered.accel, self.params.bias_window_s,
+                self.params.initial_orientation_mode, self.params.initial_orientation_rpy_deg,
+                self.params.gravity)
+            samples = buffered
+        return self._filter(correct_offsets(samples, self.offsets), finish=False)
+
+    def finish(self) -> ImuSamples:
+        """End of stream: flush the filters. Raises if the bias window never completed."""
+        if self.offsets is None:
+            buffered = _concat(self._pending) if self._pending else None
+            if buffered is None or len(buffered.stamps_ns) == 0:
+                return _empty()
+            t_s = stamps_to_seconds(buffered.stamps_ns, buffered.stamps_ns[0])
+            self.offsets = estimate_offsets(  # raises if the window lies outside the data
+                t_s, buffered.gyro, buffered.accel, self.params.bias_window_s,
+                self.params.initial_orientation_mode, self.params.initial_orientation_rpy_deg,
+                self.params.gravity)
+            self._pending = []
+            self._filter(correct_offsets(buffered, self.offsets), finish=False)
+        return self._filter(None, finish=True)
+
+    def _filter(self, samples: ImuSamples | None, finish: bool) -> ImuSamples:
+        if samples is not None:
+            self._stamps.append(np.asarray(samples.stamps_ns, dtype=np.int64))
+            gyro = self._gyro_filter.push(samples.gyro)
+            accel = self._accel_filter.push(samples.accel)
+        else:
+            gyro = accel = np.empty((0, 3))
+        if finish and isinstance(self._gyro_filter, ZeroPhaseCfcStream):
+            gyro = np.concatenate([gyro, self._gyro_filter.finish()])
+            accel = np.concatenate([accel, self._accel_filter.finish()])
+        count = gyro.shape[0]
+        stamps = np.concatenate(self._stamps) if self._stamps else np.empty(0, np.int64)
+        self._stamps = [stamps[count:]]
+        return ImuSamples(stamps[:count], gyro, accel)
+
+
+def _concat(chunks: list[ImuSamples]) -> ImuSamples:
+    return ImuSamples(np.concatenate([c.stamps_ns for c in chunks]),
+                      np.concatenate([c.gyro for c in chunks]),
+                      np.concatenate([c.accel for c in chunks]))
+
+
+def _empty() -> ImuSamples:
+    return ImuSamples(np.empty(0, np.int64), np.empty((0, 3)), np.empty((0, 3)))

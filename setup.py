@@ -1,0 +1,38 @@
+"""ament_python / setuptools build of rollover_kinematics.
+
+ROS 2 itself (rclpy, message packages) is *not* listed in install_requires: on a real
+ROS install it comes from `source /opt/ros/jazzy/setup.bash`; on a machine without ROS
+the PyPI wheels pinned in requirements-ros.txt provide it.
+"""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'rollover_kinematics'
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'bench']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
+        (f'share/{PACKAGE}', ['package.xml']),
+        (f'share/{PACKAGE}/config', glob('config/*.yaml') + glob('config/*.xml')),
+        (f'share/{PACKAGE}/launch', glob('launch/*.py')),
+    ],
+    package_data={PACKAGE: ['config/*.yaml', 'config/*.xml']},
+    include_package_data=True,
+    python_requires='>=3.10',
+    install_requires=['numpy', 'scipy', 'rosbags>=0.10', 'mcap>=1.1', 'PyYAML'],
+    zip_safe=True,
+    maintainer='rollover_kinematics developers',
+    maintainer_email='rollover-kinematics@example.com',
+    description='Rollover crash-test kinematics from CG accelerations and angular rates.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            f'rollover-kinematics = {PACKAGE}.cli:main',
+        ],
+    },
+)

@@ -1,0 +1,106 @@
+"""Attitude integration: analytic rotations, a per-sample loop, scipy, streaming."""
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.spatial.transform import Rotation
+
+from rollover_kinematics.core import attitude
+from rollover_kinematics.core import quaternion as quat
+
+RATE = 10_000
+T = np.arange(30_001) / RATE
+
+
+def paper_rk4_loop(q0, t, omega):
+    """The paper's algorithm as written: one RK4 step per sample pair, eq. (4)-(5)."""
+    def f(q, w):
+        return 0.5 * quat.multiply(q, np.r_[0.0, w])
+    q = np.array(q0, float)
+    out = [q]
+    for k in range(len(t) - 1):
+        h = t[k + 1] - t[k]
+        w_mid = 0.5 * (omega[k] + omega[k + 1])
+        k1 = h * f(q, omega[k])
+        k2 = h * f(q + k1 / 2, w_mid)
+        k3 = h * f(q + k2 / 2, w_mid)
+        k4 = h * f(q + k3, omega[k + 1])
+        q = q + (k1 + 2 * k2 + 2 * k3 + k4) / 6
+        out.append(q)
+    return quat.normalize(np.array(out))
+
+
+def wobbling_rates(t):
+    return np.stack([7 * np.sin(3 * t) + 1, 2 * np.cos(5 * t), 0.5 * np.sin(11 * t)], axis=1)
+
+
+@pytest.mark.parametrize('integrator', attitude.INTEGRATORS)
+def test_constant_rate_about_a_fixed_axis_is_exact(integrator):
+    axis = np.array([1.0, 2.0, -0.5]) / np.linalg.norm([1.0, 2.0, -0.5])
+    rate = np.radians(400.0)
+    omega = np.tile(rate * axis, (T.size, 1))
+    q0 = quat.from_rpy(np.radians(23.0), 0.0, 0.0)
+    q = attitude.integrate_orientation(q0, T, omega, integrator)
+    expected = quat.multiply(q0, np.concatenate(
+        [np.cos(rate * T / 2)[:, None], np.sin(rate * T / 2)[:, None] * axis], axis=1))
+    assert np.degrees(quat.angle_between(q, expected)).max() < 1e-9
+
+
+def test_rk4_equals_the_per_sample_loop():
+    omega = wobbling_rates(T[:4001])
+    q0 = quat.normalize(np.array([0.9, 0.1, -0.2, 0.3]))
+    np.testing.assert_allclose(attitude.integrate_orientation(q0, T[:4001], omega, 'rk4'),
+                               paper_rk4_loop(q0, T[:4001], omega), atol=1e-13)
+
+
+@pytest.mark.parametrize('integrator', attitude.INTEGRATORS)
+def test_varying_rate_matches_an_accurate_ode_solution(integrator):
+    omega = wobbling_rates(T)
+
+    def rhs(t, q):
+        return 0.5 * quat.rate_matrix(wobbling_rates(np.array([t]))[0]) @ q
+    sol = solve_ivp(rhs, (0, T[-1]), [1, 0, 0, 0], method='DOP853', rtol=1e-13, atol=1e-13,
+                    t_eval=T[::500])
+    q = attitude.integrate_orientation(np.array([1.0, 0, 0, 0]), T, omega, integrator)
+    error_deg = np.degrees(quat.angle_between(q[::500], sol.y.T))
+    assert error_deg.max() < 1e-5
+
+
+def test_uses_each_samples_own_time_step():
+    """Irregular stamps: integrating over the true steps gives the true angle."""
+    rng = np.random.default_rng(2)
+    t = np.cumsum(rng.uniform(0.5e-4, 1.5e-4, size=20_000))
+    rate = 5.0  # rad/s about z
+    q = attitude.integrate_orientation(np.array([1.0, 0, 0, 0]), t,
+                                       np.tile([0, 0, rate], (t.size, 1)))
+    yaw = np.unwrap(quat.to_rpy(q)[:, 2])
+    np.testing.assert_allclose(yaw, rate * (t - t[0]), atol=1e-10)
+
+
+def test_matches_scipy_rotation_composition_of_steps():
+    """exp integrator of a piecewise-constant rate equals scipy's rotvec composition."""
+    rng = np.random.default_rng(5)
+    omega = np.repeat(rng.normal(size=(50, 3)), 2, axis=0)     # constant over pairs
+    t = np.arange(100) / 100.0
+    q = attitude.integrate_orientation(np.array([1.0, 0, 0, 0]), t, omega, 'exp')
+    rotation = Rotation.identity()
+    for k in range(99):
+        phi = 0.01 * 0.5 * (omega[k] + omega[k + 1])
+        phi = phi + (0.01 ** 2 / 12) * np.cross(omega[k], omega[k + 1])
+        rotation = rotation * Rotation.from_rotvec(phi)
+    assert quat.angle_between(q[-1], rotation.as_quat()[[3, 0, 1, 2]]) < 1e-12
+
+
+@pytest.mark.parametrize('integrator', attitude.INTEGRATORS)
+def test_streaming_equals_offline(integrator):
+    omega = wobbling_rates(T[:10_000])
+    q0 = quat.from_rpy(0.3, -0.1, 0.2)
+    offline = attitude.integrate_orientation(q0, T[:10_000], omega, integrator)
+    stream = attitude.AttitudeIntegrator(q0, integrator)
+    edges = [0, 1, 2, 500, 501, 4000, 9999, 10_000]
+    pieces = [stream.push(T[a:b], omega[a:b]) for a, b in zip(edges[:-1], edges[1:])]
+    np.testing.assert_allclose(np.concatenate(pieces), offline, atol=1e-13)
+
+
+def test_unknown_integrator_is_an_error():
+    with pytest.raises(ValueError, match="integrator must be one of rk4, exp"):
+        attitude.integrate_orientation(np.array([1.0, 0, 0, 0]), T[:3], np.zeros((3, 3)), 'euler')

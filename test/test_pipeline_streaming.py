@@ -1,0 +1,67 @@
+"""The streaming state objects reproduce the offline reconstruction."""
+import numpy as np
+import pytest
+
+from rollover_kinematics.core import quaternion as quat
+from rollover_kinematics.core.params import ReconstructionParams
+from rollover_kinematics.core.pipeline import (Conditioner, ImuSamples, KinematicsIntegrator,
+                                               reconstruct)
+
+RATE = 10_000
+
+
+def wobbling_samples(seconds=1.5, seed=0):
+    rng = np.random.default_rng(seed)
+    n = int(seconds * RATE)
+    t = np.arange(n) / RATE
+    moving = t > 0.3
+    gyro = np.stack([6 * np.sin(4 * t), np.cos(7 * t), 0.3 * np.sin(13 * t)], 1) * moving[:, None]
+    accel = np.stack([2 * np.sin(5 * t), 3 * np.cos(3 * t), 9.8 + np.sin(9 * t)], 1) * moving[:, None]
+    accel[~moving] = [0.0, 0.0, 9.80665]
+    gyro = gyro + 0.01 * rng.normal(size=gyro.shape)
+    accel = accel + 0.05 * rng.normal(size=accel.shape)
+    stamps = 5_000_000_000 + np.arange(n, dtype=np.int64) * 100_000
+    return ImuSamples(stamps, gyro, accel)
+
+
+def stream(samples, params, chunk_sizes, filter_mode='zero_phase'):
+    conditioner = Conditioner(params, RATE, filter_mode)
+    integrator = None
+    outputs = []
+    i = 0
+    k = 0
+    while i < len(samples.stamps_ns):
+        size = chunk_sizes[k % len(chunk_sizes)]
+        k += 1
+        chunk = ImuSamples(*(a[i:i + size] for a in samples))
+        i += size
+        ready = conditioner.push(chunk)
+        if len(ready.stamps_ns):
+            if integrator is None:
+                integrator = KinematicsIntegrator(params, conditioner.offsets.q_world_base0,
+                                                  samples.stamps_ns[0])
+            outputs.append(integrator.push(ready))
+    outputs.append(integrator.push(conditioner.finish()))
+    return [np.concatenate(field) for field in zip(*outputs)]
+
+
+@pytest.mark.parametrize('integrator', ['rk4', 'exp'])
+def test_streaming_zero_phase_equals_offline(integrator):
+    samples = wobbling_samples()
+    params = ReconstructionParams(bias_window_s=(0.0, 0.25), integrator=integrator)
+    offline = reconstruct(samples, params).kinematics
+    streamed = stream(samples, params, [1, 7, 100, 333, 1000])
+    np.testing.assert_array_equal(streamed[0], offline.stamps_ns)
+    assert np.degrees(quat.angle_between(streamed[1], offline.q_world_base)).max() < 1e-6
+    np.testing.assert_allclose(streamed[3], offline.position_world, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(streamed[4], offline.velocity_world, rtol=0, atol=1e-7)
+
+
+def test_causal_mode_lags_and_differs_from_offline():
+    samples = wobbling_samples()
+    params = ReconstructionParams(bias_window_s=(0.0, 0.25))
+    offline = reconstruct(samples, params).kinematics
+    streamed = stream(samples, params, [250], filter_mode='causal')
+    assert len(streamed[0]) == len(offline.stamps_ns)
+    error_deg = np.degrees(quat.angle_between(streamed[1], offline.q_world_base)).max()
+    assert 1e-4 < error_deg < 1.0     # the causal filter's phase lag, small but real

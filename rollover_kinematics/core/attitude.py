@@ -4,9 +4,8 @@ dq/dt = 1/2 q (x) (0, w) = 1/2 Omega(w) q is linear in q, so one integration ste
 sample k to k+1 is a 4x4 matrix; every term of the RK4 step is a product of right
 multiplications by quaternions (Omega(w) q = q (x) (0, w)), so that matrix is itself a right
 multiplication, q_{k+1} = q_k (x) s_k, by a step quaternion s_k (not exactly unit for RK4).
-The step quaternions are built for all samples at once and composed by a blocked prefix
-product (two loops of about sqrt(N) vectorised products), so no Python loop runs over
-samples. Each step uses its own time step h_k = t_{k+1} - t_k.
+The step quaternions are built for all samples at once and composed by a recursive
+blocked prefix product (`prefix_products`), so no Python loop runs over samples. Each step uses its own time step h_k = t_{k+1} - t_k.
 
 Integrators:
 - `rk4`: the paper's fourth-order Runge-Kutta (eq. 5), one step per sample pair, with
@@ -19,8 +18,6 @@ Integrators:
 Renormalising once at the end equals renormalising every step (the steps are linear).
 """
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
@@ -35,24 +32,49 @@ def _pure(vector: np.ndarray) -> np.ndarray:
     return np.concatenate([np.zeros(vector.shape[:-1] + (1,)), vector], axis=-1)
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b for (N, 3) arrays (faster than np.cross on many short rows)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
 def rk4_step_quaternions(omega_base: np.ndarray, dt_s: np.ndarray) -> np.ndarray:
-    """RK4 step quaternions (N-1, 4) from rates (N, 3) in rad/s, base_link, and steps (N-1,) s."""
+    """RK4 step quaternions (N-1, 4) from rates (N, 3) in rad/s, base_link, and steps (N-1,) s.
+
+    With u = h/2 w at the start (u1), middle (um, from the mean rate) and end (u2) of a
+    step, a = (0, u), and (0, a) (x) (0, b) = (-a.b, a x b), the stages above expand to
+        s2 = am + a1 (x) am / 2
+        s3 = am - |um|^2 / 2 - |um|^2 a1 / 4
+        s4 = a2 + am (x) a2 - |um|^2 a2 / 2 - |um|^2 a1 (x) a2 / 4
+        s  = 1 + (a1 + 2 s2 + 2 s3 + s4) / 6,
+    i.e. scalar 1 - (u1.um + |um|^2 + um.u2 - |um|^2 u1.u2 / 4) / 6 and vector
+    (u1 + 4 um + u2 + u1 x um + um x u2 - |um|^2 (u1 + u2) / 2 - |um|^2 u1 x u2 / 4) / 6.
+    (Tested against the stage-by-stage quaternion products of the paper's loop.)
+    """
     omega = np.asarray(omega_base, dtype=float)
     half_h = 0.5 * np.asarray(dt_s, dtype=float)[:, None]
-    a_start = _pure(half_h * omega[:-1])
-    a_mid = _pure(half_h * 0.5 * (omega[:-1] + omega[1:]))
-    a_end = _pure(half_h * omega[1:])
-    stage2 = quat.multiply(_ONE + 0.5 * a_start, a_mid)     # k2 = q (x) stage2
-    stage3 = quat.multiply(_ONE + 0.5 * stage2, a_mid)      # k3 = q (x) stage3
-    stage4 = quat.multiply(_ONE + stage3, a_end)            # k4 = q (x) stage4
-    return _ONE + (a_start + 2.0 * stage2 + 2.0 * stage3 + stage4) / 6.0
+    u_start = half_h * omega[:-1]
+    u_end = half_h * omega[1:]
+    u_mid = 0.5 * (u_start + u_end)
+    mid_sq = np.einsum('ij,ij->i', u_mid, u_mid)[:, None]
+    start_dot_end = np.einsum('ij,ij->i', u_start, u_end)[:, None]
+    steps = np.empty((omega.shape[0] - 1, 4))
+    steps[:, :1] = 1.0 - (np.einsum('ij,ij->i', u_start + u_end, u_mid)[:, None] + mid_sq
+                          - 0.25 * mid_sq * start_dot_end) / 6.0
+    steps[:, 1:] = (u_start + 4.0 * u_mid + u_end + _cross(u_start, u_mid) + _cross(u_mid, u_end)
+                    - 0.5 * mid_sq * (u_start + u_end)
+                    - 0.25 * mid_sq * _cross(u_start, u_end)) / 6.0
+    return steps
 
 
 def exp_step_quaternions(omega_base: np.ndarray, dt_s: np.ndarray) -> np.ndarray:
     """Exponential-map step quaternions (N-1, 4) with the two-sample coning correction."""
     omega = np.asarray(omega_base, dtype=float)
     h = np.asarray(dt_s, dtype=float)[:, None]
-    phi = h * 0.5 * (omega[:-1] + omega[1:]) + (h * h / 12.0) * np.cross(omega[:-1], omega[1:])
+    phi = h * 0.5 * (omega[:-1] + omega[1:]) + (h * h / 12.0) * _cross(omega[:-1], omega[1:])
     angle = np.linalg.norm(phi, axis=-1, keepdims=True)
     half = 0.5 * angle
     # sin(a/2)/a, with its series near zero
@@ -70,29 +92,43 @@ def step_quaternions(omega_base: np.ndarray, dt_s: np.ndarray, integrator: str) 
     raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}")
 
 
-def apply_steps(q_start: np.ndarray, steps: np.ndarray) -> np.ndarray:
-    """[q_start, q_start (x) s_1, q_start (x) s_1 (x) s_2, ...]: (M+1, 4) for steps (M, 4).
+SCAN_BLOCK = 32   # steps per block of the prefix product
 
-    Blocked prefix product: within blocks of about sqrt(M) steps the running products are
-    formed for all blocks at once, then the blocks are chained.
+
+def prefix_products(steps: np.ndarray) -> np.ndarray:
+    """Running products P_k = s_1 (x) s_2 (x) ... (x) s_k, (M, 4) for steps (M, 4).
+
+    Recursive blocked scan: the running products inside blocks of SCAN_BLOCK steps are
+    formed for all blocks at once (SCAN_BLOCK vectorised products), the blocks' own
+    products are scanned the same way, and each block is then premultiplied by the
+    product of the blocks before it. About SCAN_BLOCK x log_SCAN_BLOCK(M) numpy calls.
     """
-    q_start = np.asarray(q_start, dtype=float)
     count = steps.shape[0]
-    if count == 0:
-        return q_start[None, :].copy()
-    block = max(1, math.isqrt(count))
-    n_blocks = -(-count // block)
-    padded = np.broadcast_to(_ONE, (n_blocks * block, 4)).copy()
-    padded[:count] = steps
-    running = padded.reshape(n_blocks, block, 4)
-    for j in range(1, block):
+    if count <= SCAN_BLOCK:
+        running = np.array(steps, dtype=float)
+        for k in range(1, count):
+            running[k] = quat.multiply(running[k - 1], running[k])
+        return running
+    n_blocks = -(-count // SCAN_BLOCK)
+    running = np.broadcast_to(_ONE, (n_blocks * SCAN_BLOCK, 4)).copy()
+    running[:count] = steps
+    running = running.reshape(n_blocks, SCAN_BLOCK, 4)
+    for j in range(1, SCAN_BLOCK):
         running[:, j] = quat.multiply(running[:, j - 1], running[:, j])
-    block_start = np.empty((n_blocks, 4))
-    block_start[0] = q_start
-    for b in range(1, n_blocks):
-        block_start[b] = quat.multiply(block_start[b - 1], running[b - 1, -1])
-    q_all = quat.multiply(block_start[:, None, :], running).reshape(-1, 4)[:count]
-    return np.concatenate([q_start[None, :], q_all])
+    before = np.empty((n_blocks, 4))
+    before[0] = _ONE
+    before[1:] = prefix_products(running[:-1, -1])
+    return quat.multiply(before[:, None, :], running).reshape(-1, 4)[:count]
+
+
+def apply_steps(q_start: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """[q_start, q_start (x) s_1, q_start (x) s_1 (x) s_2, ...]: (M+1, 4) for steps (M, 4)."""
+    q_start = np.asarray(q_start, dtype=float)
+    out = np.empty((steps.shape[0] + 1, 4))
+    out[0] = q_start
+    if steps.shape[0]:
+        out[1:] = quat.multiply(q_start, prefix_products(steps))
+    return out
 
 
 def integrate_orientation(q_world_base0: np.ndarray, t_s: np.ndarray, omega_base: np.ndarray,

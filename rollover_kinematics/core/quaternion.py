@@ -11,15 +11,17 @@ import numpy as np
 
 
 def multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Hamilton product p (x) q of (..., 4) arrays."""
-    p0, p1, p2, p3 = np.moveaxis(np.asarray(p, dtype=float), -1, 0)
-    q0, q1, q2, q3 = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
-    return np.stack([
-        p0 * q0 - p1 * q1 - p2 * q2 - p3 * q3,
-        p0 * q1 + p1 * q0 + p2 * q3 - p3 * q2,
-        p0 * q2 - p1 * q3 + p2 * q0 + p3 * q1,
-        p0 * q3 + p1 * q2 - p2 * q1 + p3 * q0,
-    ], axis=-1)
+    """Hamilton product p (x) q of (..., 4) arrays (broadcasting)."""
+    p = np.asarray(p, dtype=float)
+    q = np.asarray(q, dtype=float)
+    p0, p1, p2, p3 = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
+    q0, q1, q2, q3 = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    out = np.empty(np.broadcast_shapes(p.shape, q.shape))
+    out[..., 0] = p0 * q0 - p1 * q1 - p2 * q2 - p3 * q3
+    out[..., 1] = p0 * q1 + p1 * q0 + p2 * q3 - p3 * q2
+    out[..., 2] = p0 * q2 - p1 * q3 + p2 * q0 + p3 * q1
+    out[..., 3] = p0 * q3 + p1 * q2 - p2 * q1 + p3 * q0
+    return out
 
 
 def conjugate(q: np.ndarray) -> np.ndarray:

@@ -20,16 +20,13 @@ setup(
         (f'share/{PACKAGE}/config', glob('config/*.yaml') + glob('config/*.xml')),
         (f'share/{PACKAGE}/launch', glob('launch/*.py')),
     ],
-    package_data={PACKAGE: ['config/*.yaml', 'config/*.xml']},
-    include_package_data=True,
     python_requires='>=3.10',
     install_requires=['numpy', 'scipy', 'rosbags>=0.10', 'mcap>=1.1', 'PyYAML'],
-    zip_safe=True,
+    zip_safe=False,
     maintainer='rollover_kinematics developers',
     maintainer_email='rollover-kinematics@example.com',
     description='Rollover crash-test kinematics from CG accelerations and angular rates.',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             f'rollover-kinematics = {PACKAGE}.cli:main',

@@ -22,10 +22,12 @@ class CommandError(Exception):
 def _user_errors() -> tuple[type[BaseException], ...]:
     from rollover_kinematics.core.cfc import CfcError
     from rollover_kinematics.core.offsets import OffsetError
+    from rollover_kinematics.core.quality import QualityError
     from rollover_kinematics.io.bag import BagError
     from rollover_kinematics.io.mcap_writer import McapWriterError
     from rollover_kinematics.io.params import ParamError
-    return (CommandError, CfcError, OffsetError, BagError, McapWriterError, ParamError)
+    return (CommandError, CfcError, OffsetError, QualityError, BagError, McapWriterError,
+            ParamError)
 
 
 # --------------------------------------------------------------------------- simulate
@@ -74,6 +76,7 @@ def reconstruct_bag(source: Path, out: Path, params_file: Path | None, imu_topic
     """Read IMU from `source`, reconstruct, write the outputs to `out`; returns the result."""
     from rollover_kinematics.core.pipeline import ImuSamples, reconstruct
     from rollover_kinematics.io.bag import read_imu
+    from rollover_kinematics.io.diagnostics import data_quality_topic
     from rollover_kinematics.io.mcap_writer import write_rosbag2_mcap
     from rollover_kinematics.io.outputs import kinematics_topics
     from rollover_kinematics.io.params import load_params
@@ -91,11 +94,14 @@ def reconstruct_bag(source: Path, out: Path, params_file: Path | None, imu_topic
     samples = ImuSamples(series.stamps_ns, series.angular_velocity, series.linear_acceleration)
     progress.advance()
     try:
-        result = reconstruct(samples, params)
+        result = reconstruct(samples, params, f"{source} {imu_topic}")
     except ValueError as error:
         raise CommandError(f'{source} {imu_topic}: {error}') from None
     progress.advance()
+    for line in result.quality.lines():
+        print(f'data quality: {source} {imu_topic}: {line}', file=sys.stderr)
     topics = kinematics_topics(result.conditioned, result.kinematics)
+    topics.append(data_quality_topic(int(series.stamps_ns[0]), result.quality, result.offsets))
     progress.advance()
     write_rosbag2_mcap(out, topics, overwrite=overwrite)
     progress.advance()

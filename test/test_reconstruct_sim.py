@@ -19,6 +19,7 @@ OUTPUT_TOPICS = {
     outputs.IMU_FILTERED_TOPIC: cdr.IMU, outputs.ODOMETRY_TOPIC: cdr.ODOMETRY,
     outputs.ACCEL_TOPIC: cdr.ACCEL_STAMPED, outputs.ACCEL_BODY_TOPIC: cdr.ACCEL_STAMPED,
     outputs.EULER_TOPIC: cdr.VECTOR3_STAMPED,
+    '/rollover/data_quality': 'diagnostic_msgs/msg/DiagnosticArray',
 }
 
 
@@ -53,7 +54,14 @@ def test_output_bag_topics_stamps_and_frames(reconstructed):
         found = {c.topic: c.msgtype for c in reader.connections}
         assert found == OUTPUT_TOPICS
         counts = {c.topic: c.msgcount for c in reader.connections}
+        assert counts.pop('/rollover/data_quality') == 1
         assert set(counts.values()) == {len(stamps)}
+        quality = [c for c in reader.connections if c.topic == '/rollover/data_quality']
+        (_, _, raw), = reader.messages(connections=quality)
+        array = reader.deserialize(raw, 'diagnostic_msgs/msg/DiagnosticArray')
+        offsets = {kv.key: kv.value for kv in array.status[1].values}
+        np.testing.assert_allclose([float(v) for v in offsets['gyro_bias_rad_s'].split()],
+                                   result.offsets.gyro_bias, rtol=1e-8, atol=1e-15)
         odom = [c for c in reader.connections if c.topic == outputs.ODOMETRY_TOPIC]
         for index, (_, timestamp, raw) in enumerate(reader.messages(connections=odom)):
             msg = reader.deserialize(raw, cdr.ODOMETRY)
@@ -68,7 +76,7 @@ def test_output_bag_topics_stamps_and_frames(reconstructed):
                 break
     with open(next((work / 'out').glob('*.mcap')), 'rb') as stream:
         summary = make_reader(stream).get_summary()
-        assert summary.statistics.message_count == 5 * len(stamps)
+        assert summary.statistics.message_count == 5 * len(stamps) + 1
 
 
 def test_odometry_twist_is_in_base_link_and_position_starts_at_zero(reconstructed):

@@ -19,6 +19,8 @@ from rollover_kinematics.core import quaternion as quat
 
 ORIENTATION_MODES = ('fixed', 'level')
 MIN_WINDOW_SAMPLES = 10
+MAX_WINDOW_GYRO_STD = 0.05    # rad/s: std of |rate| inside the window above this is motion
+MAX_WINDOW_ACCEL_STD = 0.5    # m/s^2: the same for |specific force|
 
 
 class OffsetError(ValueError):
@@ -52,6 +54,19 @@ def window_mask(t_s: np.ndarray, window_s: tuple[float, float]) -> np.ndarray:
     return mask
 
 
+def check_quiet(gyro_window: np.ndarray, accel_window: np.ndarray,
+                window_s: tuple[float, float]) -> None:
+    """Raise OffsetError if the window holds motion (std of |rate| or |specific force|)."""
+    gyro_std = float(np.std(np.linalg.norm(gyro_window, axis=1)))
+    accel_std = float(np.std(np.linalg.norm(accel_window, axis=1)))
+    if gyro_std > MAX_WINDOW_GYRO_STD or accel_std > MAX_WINDOW_ACCEL_STD:
+        raise OffsetError(
+            f'bias_window_s {list(window_s)} contains motion: std of |angular rate| '
+            f'{math.degrees(gyro_std):.3g} deg/s (limit {math.degrees(MAX_WINDOW_GYRO_STD):.3g}), '
+            f'of |acceleration| {accel_std:.3g} m/s^2 (limit {MAX_WINDOW_ACCEL_STD:g}): '
+            f'choose a quiet window before the event')
+
+
 def level_rpy(mean_specific_force: np.ndarray) -> tuple[float, float, float]:
     """Roll, pitch (rad) of a body at rest reading `mean_specific_force` (m/s^2); yaw 0.
 
@@ -72,6 +87,7 @@ def estimate_offsets(t_s: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     mask = window_mask(t_s, window_s)
     gyro_window = np.asarray(gyro, dtype=float)[mask]
     accel_window = np.asarray(accel, dtype=float)[mask]
+    check_quiet(gyro_window, accel_window, window_s)
     accel_mean = accel_window.mean(axis=0)
     if mode == 'fixed':
         roll, pitch, yaw = np.radians(np.asarray(initial_rpy_deg, dtype=float))

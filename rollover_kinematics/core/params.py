@@ -19,6 +19,7 @@ class ReconstructionParams:
     accel_cfc: float = 60.0                                    # SAE J211 class, accelerations
     gyro_cfc: float = 1000.0                                   # SAE J211 class, angular rates
     integrator: str = 'rk4'                                    # 'rk4' | 'exp'
+    max_gap_s: float = 0.05                                    # longest gap bridged, s
 
     def __post_init__(self) -> None:
         if self.initial_orientation_mode not in ORIENTATION_MODES:
@@ -32,6 +33,8 @@ class ReconstructionParams:
         for name in ('accel_cfc', 'gyro_cfc'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be positive, got {getattr(self, name)!r}')
+        if not self.max_gap_s >= 0:
+            raise ValueError(f'max_gap_s must be >= 0, got {self.max_gap_s!r}')
         start, end = self.bias_window_s
         if not (0 <= start < end):
             raise ValueError(f'bias_window_s must be [start, end] with 0 <= start < end, '
@@ -48,6 +51,7 @@ PARAM_DESCRIPTIONS: dict[str, str] = {
     'accel_cfc': 'SAE J211 channel frequency class of the accelerations',
     'gyro_cfc': 'SAE J211 channel frequency class of the angular rates',
     'integrator': "attitude integrator: 'rk4' (the paper's) or 'exp' (rotation vector)",
+    'max_gap_s': 'longest gap (or run of non-finite values) bridged by linear interpolation, s',
 }
 
 PARAM_NAMES = tuple(f.name for f in fields(ReconstructionParams))

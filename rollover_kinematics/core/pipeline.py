@@ -18,6 +18,7 @@ from rollover_kinematics.core.cfc import (CausalCfcFilter, ZeroPhaseCfcStream, c
 from rollover_kinematics.core.navigation import TrapezoidIntegrator, remove_gravity
 from rollover_kinematics.core.offsets import Offsets, estimate_offsets
 from rollover_kinematics.core.params import ReconstructionParams
+from rollover_kinematics.core.quality import QualityReport, inspect_and_repair
 
 FILTER_MODES = ('zero_phase', 'causal')
 
@@ -51,6 +52,7 @@ class Reconstruction(NamedTuple):
     kinematics: Kinematics
     offsets: Offsets
     sample_rate_hz: float
+    quality: QualityReport
 
 
 def stamps_to_seconds(stamps_ns: np.ndarray, origin_ns: int) -> np.ndarray:
@@ -120,12 +122,26 @@ class KinematicsIntegrator:
             gyro_base=np.asarray(conditioned.gyro, dtype=float))
 
 
-def reconstruct(samples: ImuSamples, params: ReconstructionParams) -> Reconstruction:
-    """The paper's three steps over whole records."""
-    rate = nominal_rate_hz(samples.stamps_ns)
-    conditioned, offsets = condition(samples, params, rate)
-    integrator = KinematicsIntegrator(params, offsets.q_world_base0, samples.stamps_ns[0])
-    return Reconstruction(conditioned, integrator.push(conditioned), offsets, rate)
+def _select(record, keep: np.ndarray):
+    """The same NamedTuple with every array field reduced to the rows in `keep`."""
+    return type(record)(*(field[keep] for field in record))
+
+
+def reconstruct(samples: ImuSamples, params: ReconstructionParams,
+                source: str = 'samples') -> Reconstruction:
+    """The paper's three steps over whole records, after the data-quality rules of
+    core/quality.py (bridged samples are used inside but not returned)."""
+    repaired = inspect_and_repair(samples.stamps_ns, np.hstack([samples.gyro, samples.accel]),
+                                  params.max_gap_s, source)
+    full = ImuSamples(repaired.stamps_ns, repaired.values[:, :3], repaired.values[:, 3:])
+    rate = 1.0 / repaired.report.nominal_step_s
+    conditioned, offsets = condition(full, params, rate)
+    integrator = KinematicsIntegrator(params, offsets.q_world_base0, full.stamps_ns[0])
+    kinematics = integrator.push(conditioned)
+    if not repaired.is_input.all():
+        conditioned = _select(conditioned, repaired.is_input)
+        kinematics = _select(kinematics, repaired.is_input)
+    return Reconstruction(conditioned, kinematics, offsets, rate, repaired.report)
 
 
 class Conditioner:

@@ -61,6 +61,7 @@ _CONVERTERS = {
     'accel_cfc': _number,
     'gyro_cfc': _number,
     'integrator': _text,
+    'max_gap_s': _number,
 }
 assert set(_CONVERTERS) == set(PARAM_NAMES)
 

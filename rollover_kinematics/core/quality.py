@@ -1,0 +1,183 @@
+"""Data-quality checks and the documented repairs (before offset correction and filtering).
+
+Rules (each repair is reported, nothing is changed silently):
+- stamps must increase: a duplicate or out-of-order stamp is an error naming the sample;
+- the nominal step is the median stamp step; a step over 1.5 x nominal is a gap, a step
+  differing from nominal by more than 25 % otherwise is a non-uniform rate (an error: the
+  CFC filter assumes uniform sampling); smaller jitter is accepted and reported;
+- non-finite values (NaN, Inf) are replaced by linear interpolation in time within their
+  channel, if the run spans at most `max_gap_s` and does not touch an end of the record;
+- gaps (missing samples) up to `max_gap_s` (default 50 ms) are bridged by linear
+  interpolation of every channel onto the nominal grid; the bridged samples are used for
+  filtering and integration but are not output (outputs keep the input stamps); a longer
+  gap is an error naming its start and length;
+- saturation: a channel that sits at its extreme value for 5 or more consecutive samples
+  is flagged with the channel and the time span (not repaired).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+GAP_FACTOR = 1.5
+JITTER_LIMIT = 0.25
+SATURATION_RUN = 5
+CHANNELS = ('gyro_x', 'gyro_y', 'gyro_z', 'accel_x', 'accel_y', 'accel_z')
+
+
+class QualityError(ValueError):
+    """The samples cannot be used (or repaired by the documented rules)."""
+
+
+class Gap(NamedTuple):
+    start_s: float        # s from the first sample: the last sample before the gap
+    length_s: float       # time between the samples on either side
+    bridged_samples: int  # samples inserted by interpolation
+
+
+class Saturation(NamedTuple):
+    channel: str
+    value: float
+    start_s: float
+    end_s: float
+
+
+class NonFinite(NamedTuple):
+    channel: str
+    count: int
+    first_s: float
+
+
+class QualityReport(NamedTuple):
+    samples_in: int
+    nominal_step_s: float
+    max_jitter: float                 # max |step / nominal - 1| outside gaps
+    gaps: tuple[Gap, ...]
+    non_finite: tuple[NonFinite, ...]
+    saturation: tuple[Saturation, ...]
+
+    def lines(self) -> list[str]:
+        """Human-readable findings, one per line (empty when the data are clean)."""
+        out = [f'gap at {g.start_s:.6f} s of {g.length_s * 1e3:.3f} ms: bridged '
+               f'{g.bridged_samples} samples by linear interpolation' for g in self.gaps]
+        out += [f'{n.count} non-finite values in {n.channel} (first at {n.first_s:.6f} s): '
+                f'replaced by linear interpolation' for n in self.non_finite]
+        out += [f'{s.channel} saturated at {s.value:g} from {s.start_s:.6f} to {s.end_s:.6f} s'
+                for s in self.saturation]
+        return out
+
+
+class Repaired(NamedTuple):
+    stamps_ns: np.ndarray      # int64 (M,), uniform apart from jitter
+    values: np.ndarray         # (M, k)
+    is_input: np.ndarray       # bool (M,): True for input samples, False for bridged ones
+    report: QualityReport
+
+
+def _check_order(stamps_ns: np.ndarray, source: str) -> np.ndarray:
+    steps = np.diff(stamps_ns)
+    bad = np.nonzero(steps <= 0)[0]
+    if bad.size:
+        i = int(bad[0])
+        kind = 'duplicate' if steps[i] == 0 else 'out-of-order'
+        raise QualityError(f'{source}: {kind} stamp at sample {i + 1} ({int(stamps_ns[i + 1])} ns '
+                           f'after {int(stamps_ns[i])} ns); {bad.size} such samples in all')
+    return steps
+
+
+def _saturation(t_s: np.ndarray, values: np.ndarray, names: tuple[str, ...]) -> list[Saturation]:
+    found = []
+    for column, name in enumerate(names):
+        channel = values[:, column]
+        for extreme in (channel.max(), channel.min()):
+            at = np.concatenate([[False], channel == extreme, [False]])
+            edges = np.flatnonzero(np.diff(at.astype(np.int8)))
+            for start, stop in zip(edges[::2], edges[1::2]):
+                if stop - start >= SATURATION_RUN and extreme != 0:
+                    found.append(Saturation(name, float(extreme), float(t_s[start]),
+                                            float(t_s[stop - 1])))
+    return found
+
+
+def _repair_non_finite(stamps_ns: np.ndarray, values: np.ndarray, max_gap_s: float,
+                       source: str, names: tuple[str, ...]) -> tuple[np.ndarray, list[NonFinite]]:
+    """Non-finite values replaced by linear interpolation in time, per channel."""
+    origin = stamps_ns[0]
+    t_s = (stamps_ns - origin) * 1e-9
+    repaired = values.copy()
+    found = []
+    for column, name in enumerate(names):
+        bad = ~np.isfinite(values[:, column])
+        if not bad.any():
+            continue
+        good = ~bad
+        if good.sum() < 2:
+            raise QualityError(f'{source}: channel {name} has fewer than 2 finite values')
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], bad.astype(np.int8), [0]])))
+        for start, stop in zip(edges[::2], edges[1::2]):
+            before = t_s[start - 1] if start > 0 else t_s[start]
+            after = t_s[stop] if stop < t_s.size else t_s[stop - 1]
+            if start == 0 or stop == t_s.size or after - before > max_gap_s:
+                raise QualityError(
+                    f'{source}: {stop - start} non-finite values in {name} from '
+                    f'{t_s[start]:.6f} s cannot be bridged (at an end of the record, or '
+                    f'spanning more than max_gap_s = {max_gap_s * 1e3:g} ms)')
+        repaired[bad, column] = np.interp(t_s[bad], t_s[good], values[good, column])
+        found.append(NonFinite(name, int(bad.sum()), float(t_s[np.argmax(bad)])))
+    return repaired, found
+
+
+def inspect_and_repair(stamps_ns: np.ndarray, values: np.ndarray, max_gap_s: float = 0.05,
+                       source: str = 'samples',
+                       channel_names: tuple[str, ...] = CHANNELS) -> Repaired:
+    """Apply the rules above to samples (N, k) with int64 stamps; raises QualityError."""
+    stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
+    values = np.asarray(values, dtype=float)
+    if stamps_ns.size < 2:
+        raise QualityError(f'{source}: {stamps_ns.size} samples: at least 2 are needed')
+    steps = _check_order(stamps_ns, source)
+    origin = stamps_ns[0]
+    values, non_finite = _repair_non_finite(stamps_ns, values, max_gap_s, source, channel_names)
+    nominal = float(np.median(steps))
+    ratio = steps / nominal
+    is_gap = ratio > GAP_FACTOR
+    jitter = np.abs(ratio[~is_gap] - 1.0)
+    max_jitter = float(jitter.max()) if jitter.size else 0.0
+    if max_jitter > JITTER_LIMIT:
+        i = int(np.flatnonzero(~is_gap)[np.argmax(jitter)])
+        raise QualityError(f'{source}: non-uniform sample rate: step of {steps[i] * 1e-3:.3f} us at '
+                           f'{(stamps_ns[i] - origin) * 1e-9:.6f} s against a nominal '
+                           f'{nominal * 1e-3:.3f} us (more than {JITTER_LIMIT:.0%} off); '
+                           f'the CFC filter needs uniform sampling')
+    gaps, pieces_t, pieces_v, pieces_in = [], [], [], []
+    last = 0
+    for i in np.flatnonzero(is_gap):
+        length_s = steps[i] * 1e-9
+        start_s = (stamps_ns[i] - origin) * 1e-9
+        if length_s > max_gap_s:
+            raise QualityError(f'{source}: gap of {length_s * 1e3:.3f} ms at {start_s:.6f} s is '
+                               f'longer than max_gap_s = {max_gap_s * 1e3:g} ms')
+        inserted = int(round(steps[i] / nominal)) - 1
+        fraction = np.arange(1, inserted + 1) / (inserted + 1)
+        pieces_t += [stamps_ns[last:i + 1],
+                     stamps_ns[i] + np.round(fraction * steps[i]).astype(np.int64)]
+        pieces_v += [values[last:i + 1],
+                     values[i] + fraction[:, None] * (values[i + 1] - values[i])]
+        pieces_in += [np.ones(i + 1 - last, bool), np.zeros(inserted, bool)]
+        gaps.append(Gap(float(start_s), float(length_s), inserted))
+        last = i + 1
+    pieces_t.append(stamps_ns[last:])
+    pieces_v.append(values[last:])
+    pieces_in.append(np.ones(stamps_ns.size - last, bool))
+    saturation = _saturation((stamps_ns - origin) * 1e-9, values, channel_names)
+    report = QualityReport(int(stamps_ns.size), nominal * 1e-9, max_jitter, tuple(gaps),
+                           tuple(non_finite), tuple(saturation))
+    return Repaired(np.concatenate(pieces_t), np.concatenate(pieces_v),
+                    np.concatenate(pieces_in), report)
+
+
+def window_motion(gyro: np.ndarray, accel: np.ndarray) -> tuple[float, float]:
+    """Standard deviations of |gyro| (rad/s) and |accel| (m/s^2) inside a bias window."""
+    return (float(np.std(np.linalg.norm(gyro, axis=1))),
+            float(np.std(np.linalg.norm(accel, axis=1))))

@@ -31,13 +31,14 @@ class Progress:
         self._draw()
 
     def _draw(self) -> None:
-        if self.quiet:
-            return
+        finished = self._index >= len(self.stages)
+        if self.quiet or not (finished or self.stream.isatty()):
+            return  # not a terminal: only the final line, no carriage-return updates
         fraction = min(self._done / self.total, 1.0)
         filled = int(round(fraction * self.width))
         label = self.stages[self._index][0] if self._index < len(self.stages) else 'done'
         elapsed = time.perf_counter() - self._start
-        end = '\n' if self._index >= len(self.stages) else ''
+        end = '\n' if finished else ''
         self.stream.write(f"\r[{'#' * filled}{'.' * (self.width - filled)}] {fraction:4.0%} "
                           f'{label:<24} {elapsed:5.1f} s{end}')
         self.stream.flush()

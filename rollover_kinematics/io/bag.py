@@ -70,17 +70,24 @@ def _bag_path(path: Path | str) -> Path:
     return path
 
 
+def _describe(err: Exception) -> str:
+    """rosbags' own errors as they are; any other parser failure with its type."""
+    return str(err) if isinstance(err, ReaderError) else f'{type(err).__name__}: {err}'
+
+
 def _open(path: Path | str) -> Reader:
     """Open a rosbags Reader, turning its errors into BagError."""
     target = _bag_path(path)
     try:
         reader = Reader(target)
         reader.open()
-    except (ReaderError, OSError, ValueError, KeyError) as err:
+    except Exception as err:  # noqa: BLE001 - rosbags parses untrusted bytes: any failure
+        # of its parser (ReaderError, struct.error, TypeError on a short read, ...) means
+        # the file is not a readable bag
         hint = ''
         if 'end magic' in str(err) or 'footer' in str(err).lower():
             hint = ' (unfinished recording? see rollover_kinematics.io.mcap_writer.recover)'
-        msg = f'Cannot read bag {target}: {err}{hint}'
+        msg = f'Cannot read bag {target}: {_describe(err)}{hint}'
         raise BagError(msg) from err
     return reader
 
@@ -124,7 +131,20 @@ def _single_mcap(target: Path) -> Path | None:
 
 
 def _read_mcap_indexed(path: Path, topic: str) -> tuple[np.ndarray, list[bytes], str] | None:
-    """Read one topic through the MCAP chunk and message indexes; None if not applicable."""
+    """Read one topic through the MCAP chunk and message indexes; None if not applicable.
+
+    Anything unexpected (a damaged index or record) also gives None, so that the rosbags
+    Reader judges the file and reports it.
+    """
+    try:
+        return _read_mcap_indexed_unchecked(path, topic)
+    except (McapError, struct.error, ValueError, EOFError, OSError, IndexError, KeyError,
+            OverflowError, MemoryError):
+        return None
+
+
+def _read_mcap_indexed_unchecked(path: Path, topic: str
+                                 ) -> tuple[np.ndarray, list[bytes], str] | None:
     with path.open('rb') as file:
         try:
             summary = make_reader(file).get_summary()
@@ -166,7 +186,9 @@ def _read_mcap_indexed(path: Path, topic: str) -> tuple[np.ndarray, list[bytes],
                 (nbytes,) = struct.unpack_from('<I', index_head, 11)
                 entries = np.frombuffer(file.read(nbytes), dtype='<u8').reshape(-1, 2)
                 for rec in (entries[:, 1] + base).tolist():
-                    (length,) = struct.unpack_from('<Q', record, rec + 1)
+                    opcode, length, channel = struct.unpack_from('<BQH', record, rec)
+                    if opcode != 0x05 or channel not in channels or rec + 9 + length > len(record):
+                        return None  # the index does not point at one of our messages
                     payloads.append(record[rec + 31 : rec + 9 + length])
                 times.append(entries[:, 0].astype(np.int64))
     if not payloads:
@@ -217,8 +239,8 @@ def _read_topic_rosbags(path: Path | str, topic: str) -> tuple[np.ndarray, list[
             for _, timestamp, data in reader.messages(connections=conns):
                 times.append(timestamp)
                 payloads.append(data)
-        except ReaderError as err:
-            msg = f'Cannot read topic {topic!r} of bag {path}: {err}'
+        except Exception as err:  # noqa: BLE001 - as in _open: a damaged file
+            msg = f'Cannot read topic {topic!r} of bag {path}: {_describe(err)}'
             raise BagError(msg) from err
     finally:
         reader.close()

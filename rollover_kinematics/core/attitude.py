@@ -33,12 +33,14 @@ def _pure(vector: np.ndarray) -> np.ndarray:
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b for (N, 3) arrays (faster than np.cross on many short rows)."""
-    out = np.empty_like(a)
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-    return out
+    """a x b for component-first (3, N) arrays."""
+    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a . b for component-first (3, N) arrays."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 def rk4_step_quaternions(omega_base: np.ndarray, dt_s: np.ndarray) -> np.ndarray:
@@ -54,41 +56,58 @@ def rk4_step_quaternions(omega_base: np.ndarray, dt_s: np.ndarray) -> np.ndarray
     (u1 + 4 um + u2 + u1 x um + um x u2 - |um|^2 (u1 + u2) / 2 - |um|^2 u1 x u2 / 4) / 6.
     (Tested against the stage-by-stage quaternion products of the paper's loop.)
     """
-    omega = np.asarray(omega_base, dtype=float)
-    half_h = 0.5 * np.asarray(dt_s, dtype=float)[:, None]
-    u_start = half_h * omega[:-1]
-    u_end = half_h * omega[1:]
-    u_mid = 0.5 * (u_start + u_end)
-    mid_sq = np.einsum('ij,ij->i', u_mid, u_mid)[:, None]
-    start_dot_end = np.einsum('ij,ij->i', u_start, u_end)[:, None]
-    steps = np.empty((omega.shape[0] - 1, 4))
-    steps[:, :1] = 1.0 - (np.einsum('ij,ij->i', u_start + u_end, u_mid)[:, None] + mid_sq
-                          - 0.25 * mid_sq * start_dot_end) / 6.0
-    steps[:, 1:] = (u_start + 4.0 * u_mid + u_end + _cross(u_start, u_mid) + _cross(u_mid, u_end)
-                    - 0.5 * mid_sq * (u_start + u_end)
-                    - 0.25 * mid_sq * _cross(u_start, u_end)) / 6.0
+    return _rk4_steps(np.ascontiguousarray(np.asarray(omega_base, dtype=float).T),
+                      np.asarray(dt_s, dtype=float)).T
+
+
+def _rk4_steps(omega: np.ndarray, dt_s: np.ndarray) -> np.ndarray:
+    """`rk4_step_quaternions` on component-first arrays: rates (3, N) -> steps (4, N-1)."""
+    half_h = 0.5 * dt_s
+    u_start = half_h * omega[:, :-1]
+    u_end = half_h * omega[:, 1:]
+    u_sum = u_start + u_end
+    u_mid = 0.5 * u_sum
+    mid_sq = _dot(u_mid, u_mid)
+    steps = np.empty((4, omega.shape[1] - 1))
+    steps[0] = 1.0 - (_dot(u_sum, u_mid) + mid_sq * (1.0 - 0.25 * _dot(u_start, u_end))) / 6.0
+    steps[1:] = (u_sum * (1.0 - 0.5 * mid_sq) + 4.0 * u_mid + _cross(u_start, u_mid)
+                 + _cross(u_mid, u_end) - (0.25 * mid_sq) * _cross(u_start, u_end)) / 6.0
     return steps
 
 
 def exp_step_quaternions(omega_base: np.ndarray, dt_s: np.ndarray) -> np.ndarray:
     """Exponential-map step quaternions (N-1, 4) with the two-sample coning correction."""
-    omega = np.asarray(omega_base, dtype=float)
-    h = np.asarray(dt_s, dtype=float)[:, None]
-    phi = h * 0.5 * (omega[:-1] + omega[1:]) + (h * h / 12.0) * _cross(omega[:-1], omega[1:])
-    angle = np.linalg.norm(phi, axis=-1, keepdims=True)
+    return _exp_steps(np.ascontiguousarray(np.asarray(omega_base, dtype=float).T),
+                      np.asarray(dt_s, dtype=float)).T
+
+
+def _exp_steps(omega: np.ndarray, dt_s: np.ndarray) -> np.ndarray:
+    """`exp_step_quaternions` on component-first arrays: rates (3, N) -> steps (4, N-1)."""
+    h = dt_s
+    phi = h * 0.5 * (omega[:, :-1] + omega[:, 1:]) + (h * h / 12.0) * _cross(omega[:, :-1],
+                                                                           omega[:, 1:])
+    angle = np.sqrt(_dot(phi, phi))
     half = 0.5 * angle
     # sin(a/2)/a, with its series near zero
     scale = np.where(angle > 1e-8, np.sin(half) / np.where(angle > 0, angle, 1.0),
                      0.5 - angle * angle / 48.0)
-    return np.concatenate([np.cos(half), scale * phi], axis=-1)
+    steps = np.empty((4, phi.shape[1]))
+    steps[0] = np.cos(half)
+    steps[1:] = scale * phi
+    return steps
 
 
 def step_quaternions(omega_base: np.ndarray, dt_s: np.ndarray, integrator: str) -> np.ndarray:
-    """Step quaternions of the named integrator (`rk4` or `exp`)."""
+    """Step quaternions (N-1, 4) of the named integrator (`rk4` or `exp`)."""
+    return _steps(np.ascontiguousarray(np.asarray(omega_base, dtype=float).T),
+                  np.asarray(dt_s, dtype=float), integrator).T
+
+
+def _steps(omega: np.ndarray, dt_s: np.ndarray, integrator: str) -> np.ndarray:
     if integrator == 'rk4':
-        return rk4_step_quaternions(omega_base, dt_s)
+        return _rk4_steps(omega, dt_s)
     if integrator == 'exp':
-        return exp_step_quaternions(omega_base, dt_s)
+        return _exp_steps(omega, dt_s)
     raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}")
 
 
@@ -96,47 +115,65 @@ SCAN_BLOCK = 32   # steps per block of the prefix product
 
 
 def prefix_products(steps: np.ndarray) -> np.ndarray:
-    """Running products P_k = s_1 (x) s_2 (x) ... (x) s_k, (M, 4) for steps (M, 4).
+    """Running products P_k = s_1 (x) s_2 (x) ... (x) s_k, (M, 4) for steps (M, 4)."""
+    return _prefix_products(np.ascontiguousarray(np.asarray(steps, dtype=float).T)).T
+
+
+def _prefix_products(steps: np.ndarray) -> np.ndarray:
+    """`prefix_products` on component-first arrays (4, M).
 
     Recursive blocked scan: the running products inside blocks of SCAN_BLOCK steps are
     formed for all blocks at once (SCAN_BLOCK vectorised products), the blocks' own
     products are scanned the same way, and each block is then premultiplied by the
     product of the blocks before it. About SCAN_BLOCK x log_SCAN_BLOCK(M) numpy calls.
     """
-    count = steps.shape[0]
+    count = steps.shape[1]
     if count <= SCAN_BLOCK:
         running = np.array(steps, dtype=float)
         for k in range(1, count):
-            running[k] = quat.multiply(running[k - 1], running[k])
+            running[:, k] = quat.multiply_components(running[:, k - 1], running[:, k])
         return running
     n_blocks = -(-count // SCAN_BLOCK)
-    running = np.broadcast_to(_ONE, (n_blocks * SCAN_BLOCK, 4)).copy()
-    running[:count] = steps
-    running = running.reshape(n_blocks, SCAN_BLOCK, 4)
+    padded = np.zeros((4, n_blocks * SCAN_BLOCK))
+    padded[0] = 1.0
+    padded[:, :count] = steps
+    # layout (4, position in block, block): each position is a contiguous run of blocks
+    running = np.ascontiguousarray(padded.reshape(4, n_blocks, SCAN_BLOCK).transpose(0, 2, 1))
     for j in range(1, SCAN_BLOCK):
-        running[:, j] = quat.multiply(running[:, j - 1], running[:, j])
-    before = np.empty((n_blocks, 4))
-    before[0] = _ONE
-    before[1:] = prefix_products(running[:-1, -1])
-    return quat.multiply(before[:, None, :], running).reshape(-1, 4)[:count]
+        running[:, j] = quat.multiply_components(running[:, j - 1], running[:, j])
+    before = np.empty((4, n_blocks))
+    before[:, 0] = _ONE
+    before[:, 1:] = _prefix_products(running[:, -1, :-1])
+    combined = quat.multiply_components(before[:, None, :], running)   # (4, block, n_blocks)
+    return combined.transpose(0, 2, 1).reshape(4, -1)[:, :count]
 
 
 def apply_steps(q_start: np.ndarray, steps: np.ndarray) -> np.ndarray:
     """[q_start, q_start (x) s_1, q_start (x) s_1 (x) s_2, ...]: (M+1, 4) for steps (M, 4)."""
-    q_start = np.asarray(q_start, dtype=float)
-    out = np.empty((steps.shape[0] + 1, 4))
-    out[0] = q_start
-    if steps.shape[0]:
-        out[1:] = quat.multiply(q_start, prefix_products(steps))
+    return _apply_steps(np.asarray(q_start, dtype=float),
+                        np.ascontiguousarray(np.asarray(steps, dtype=float).T)).T
+
+
+def _apply_steps(q_start: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """`apply_steps` on component-first arrays: steps (4, M) -> q (4, M+1)."""
+    out = np.empty((4, steps.shape[1] + 1))
+    out[:, 0] = q_start
+    if steps.shape[1]:
+        out[:, 1:] = quat.multiply_components(q_start[:, None], _prefix_products(steps))
     return out
+
+
+def _normalized_rows(q_components: np.ndarray) -> np.ndarray:
+    """(4, N) component-first -> (N, 4) unit quaternions."""
+    return (q_components / np.sqrt(np.einsum('ij,ij->j', q_components, q_components))).T
 
 
 def integrate_orientation(q_world_base0: np.ndarray, t_s: np.ndarray, omega_base: np.ndarray,
                           integrator: str = 'rk4') -> np.ndarray:
     """q_world_base (N, 4) at every sample from q at the first one and rates (N, 3) rad/s."""
-    dt = np.diff(np.asarray(t_s, dtype=float))
-    steps = step_quaternions(omega_base, dt, integrator)
-    return quat.normalize(apply_steps(quat.normalize(q_world_base0), steps))
+    omega = np.ascontiguousarray(np.asarray(omega_base, dtype=float).T)
+    steps = _steps(omega, np.diff(np.asarray(t_s, dtype=float)), integrator)
+    return _normalized_rows(_apply_steps(quat.normalize(q_world_base0), steps))
 
 
 class AttitudeIntegrator:
@@ -147,7 +184,7 @@ class AttitudeIntegrator:
     """
 
     def __init__(self, q_world_base0: np.ndarray, integrator: str = 'rk4') -> None:
-        step_quaternions(np.zeros((2, 3)), np.zeros(1), integrator)  # validate the name
+        _steps(np.zeros((3, 2)), np.zeros(1), integrator)  # validate the name
         self.integrator = integrator
         self._q = quat.normalize(q_world_base0)   # unnormalised running value
         self._last_t: float | None = None
@@ -160,13 +197,15 @@ class AttitudeIntegrator:
         if t_s.size == 0:
             return np.empty((0, 4))
         if self._last_t is None:
-            q_all = apply_steps(self._q, step_quaternions(omega, np.diff(t_s), self.integrator))
+            times, rates = t_s, omega
         else:
             times = np.concatenate([[self._last_t], t_s])
             rates = np.concatenate([self._last_omega[None, :], omega])
-            q_all = apply_steps(self._q, step_quaternions(rates, np.diff(times),
-                                                          self.integrator))[1:]
-        self._q = q_all[-1]
+        steps = _steps(np.ascontiguousarray(rates.T), np.diff(times), self.integrator)
+        q_all = _apply_steps(self._q, steps)
+        if self._last_t is not None:
+            q_all = q_all[:, 1:]
+        self._q = q_all[:, -1].copy()
         self._last_t = float(t_s[-1])
         self._last_omega = omega[-1].copy()
-        return quat.normalize(q_all)
+        return _normalized_rows(q_all)

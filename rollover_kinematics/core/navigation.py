@@ -22,9 +22,12 @@ class InertialAcceleration(NamedTuple):
 
 
 def remove_gravity(q_world_base: np.ndarray, specific_force_base: np.ndarray,
-                   gravity: float) -> InertialAcceleration:
-    """Gravity-free CG acceleration in world and body from the accelerometer reading."""
-    rotation = quat.to_rotation_matrix(q_world_base)
+                   gravity: float, rotation: np.ndarray | None = None) -> InertialAcceleration:
+    """Gravity-free CG acceleration in world and body from the accelerometer reading.
+
+    `rotation`: M(q) (N, 3, 3) if the caller has it already.
+    """
+    rotation = quat.to_rotation_matrix(q_world_base) if rotation is None else rotation
     accel_world = np.einsum('nij,nj->ni', rotation, specific_force_base)
     accel_world[:, 2] -= gravity
     gravity_base = rotation[:, 2, :] * gravity      # M^T (0, 0, g): third row of M

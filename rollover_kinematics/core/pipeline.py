@@ -110,14 +110,15 @@ class KinematicsIntegrator:
         """Kinematics of the chunk's samples."""
         t_s = stamps_to_seconds(conditioned.stamps_ns, self.origin_ns)
         q_world_base = self._attitude.push(t_s, conditioned.gyro)
-        inertial = remove_gravity(q_world_base, conditioned.accel, self.params.gravity)
+        rotation = quat.to_rotation_matrix(q_world_base)
+        inertial = remove_gravity(q_world_base, conditioned.accel, self.params.gravity, rotation)
         velocity_world = self._velocity.push(t_s, inertial.accel_world)
         position_world = self._position.push(t_s, velocity_world)
         return Kinematics(
             stamps_ns=np.asarray(conditioned.stamps_ns, dtype=np.int64),
             q_world_base=q_world_base, rpy=quat.to_rpy(q_world_base),
             position_world=position_world, velocity_world=velocity_world,
-            velocity_base=quat.rotate_inverse(q_world_base, velocity_world),
+            velocity_base=np.einsum('nji,nj->ni', rotation, velocity_world),
             accel_world=inertial.accel_world, accel_base=inertial.accel_base,
             gyro_base=np.asarray(conditioned.gyro, dtype=float))
 

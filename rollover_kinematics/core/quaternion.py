@@ -24,6 +24,20 @@ def multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     return out
 
 
+def multiply_components(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Hamilton product of quaternions stored component-first, (4, ...) arrays.
+
+    The same as `multiply`, but each component is a contiguous array: faster in the
+    vectorised scans of core.attitude.
+    """
+    p0, p1, p2, p3 = p
+    q0, q1, q2, q3 = q
+    return np.stack([p0 * q0 - p1 * q1 - p2 * q2 - p3 * q3,
+                     p0 * q1 + p1 * q0 + p2 * q3 - p3 * q2,
+                     p0 * q2 - p1 * q3 + p2 * q0 + p3 * q1,
+                     p0 * q3 + p1 * q2 - p2 * q1 + p3 * q0])
+
+
 def conjugate(q: np.ndarray) -> np.ndarray:
     """q* = (w, -x, -y, -z)."""
     return np.asarray(q, dtype=float) * np.array([1.0, -1.0, -1.0, -1.0])
@@ -61,15 +75,19 @@ def rate_matrix(omega_base: np.ndarray) -> np.ndarray:
 
 def to_rotation_matrix(q_world_base: np.ndarray) -> np.ndarray:
     """Direction cosine matrix M(q) (..., 3, 3) of eq. 6: v_world = M v_base."""
-    q0, q1, q2, q3 = np.moveaxis(np.asarray(q_world_base, dtype=float), -1, 0)
-    return np.stack([
-        np.stack([q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3, 2 * (q1 * q2 - q0 * q3),
-                  2 * (q1 * q3 + q0 * q2)], axis=-1),
-        np.stack([2 * (q1 * q2 + q0 * q3), q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3,
-                  2 * (q2 * q3 - q0 * q1)], axis=-1),
-        np.stack([2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1),
-                  q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3], axis=-1),
-    ], axis=-2)
+    q = np.asarray(q_world_base, dtype=float)
+    q0, q1, q2, q3 = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    m = np.empty(q.shape[:-1] + (3, 3))
+    m[..., 0, 0] = q0 * q0 + q1 * q1 - q2 * q2 - q3 * q3
+    m[..., 0, 1] = 2 * (q1 * q2 - q0 * q3)
+    m[..., 0, 2] = 2 * (q1 * q3 + q0 * q2)
+    m[..., 1, 0] = 2 * (q1 * q2 + q0 * q3)
+    m[..., 1, 1] = q0 * q0 - q1 * q1 + q2 * q2 - q3 * q3
+    m[..., 1, 2] = 2 * (q2 * q3 - q0 * q1)
+    m[..., 2, 0] = 2 * (q1 * q3 - q0 * q2)
+    m[..., 2, 1] = 2 * (q2 * q3 + q0 * q1)
+    m[..., 2, 2] = q0 * q0 - q1 * q1 - q2 * q2 + q3 * q3
+    return m
 
 
 def rotate(q_world_base: np.ndarray, v_base: np.ndarray) -> np.ndarray:

@@ -1,7 +1,10 @@
 """Parameters of the reconstruction (one record shared by the batch command and the nodes)."""
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, fields
+
+import numpy as np
 
 from rollover_kinematics.core.attitude import INTEGRATORS
 from rollover_kinematics.core.offsets import ORIENTATION_MODES
@@ -20,6 +23,9 @@ class ReconstructionParams:
     gyro_cfc: float = 1000.0                                   # SAE J211 class, angular rates
     integrator: str = 'rk4'                                    # 'rk4' | 'exp'
     max_gap_s: float = 0.05                                    # longest gap bridged, s
+    imu_position_base: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, IMU rel. to CG
+    point_names: tuple[str, ...] = ()                          # body points to output
+    point_positions_base: tuple[float, ...] = ()               # m, 3 per point, rel. to CG
 
     def __post_init__(self) -> None:
         if self.initial_orientation_mode not in ORIENTATION_MODES:
@@ -35,6 +41,16 @@ class ReconstructionParams:
                 raise ValueError(f'{name} must be positive, got {getattr(self, name)!r}')
         if not self.max_gap_s >= 0:
             raise ValueError(f'max_gap_s must be >= 0, got {self.max_gap_s!r}')
+        if len(self.point_positions_base) != 3 * len(self.point_names):
+            raise ValueError(f'point_positions_base must hold 3 numbers per name of point_names '
+                             f'({len(self.point_names)} names, '
+                             f'{len(self.point_positions_base)} numbers)')
+        for name in self.point_names:
+            if not re.fullmatch(r'[A-Za-z][A-Za-z0-9_]*', name):
+                raise ValueError(f'point name {name!r} must be a letter followed by letters, '
+                                 f'digits or _ (it becomes a topic name)')
+        if len(set(self.point_names)) != len(self.point_names):
+            raise ValueError(f'point_names repeats a name: {list(self.point_names)}')
         start, end = self.bias_window_s
         if not (0 <= start < end):
             raise ValueError(f'bias_window_s must be [start, end] with 0 <= start < end, '
@@ -52,6 +68,18 @@ PARAM_DESCRIPTIONS: dict[str, str] = {
     'gyro_cfc': 'SAE J211 channel frequency class of the angular rates',
     'integrator': "attitude integrator: 'rk4' (the paper's) or 'exp' (rotation vector)",
     'max_gap_s': 'longest gap (or run of non-finite values) bridged by linear interpolation, s',
+    'imu_position_base': 'IMU position [x, y, z] relative to the CG in m, base_link; its '
+                         'accelerations are moved to the CG',
+    'point_names': 'names of body points whose kinematics are output '
+                   '(/rollover/points/<name>/...)',
+    'point_positions_base': 'their positions relative to the CG, m, base_link: '
+                            '[x1, y1, z1, x2, y2, z2, ...]',
 }
 
 PARAM_NAMES = tuple(f.name for f in fields(ReconstructionParams))
+
+
+def point_positions(params: ReconstructionParams) -> dict[str, np.ndarray]:
+    """{point name: position (3,) in m, base_link, relative to the CG}."""
+    flat = np.asarray(params.point_positions_base, dtype=float).reshape(-1, 3)
+    return {name: flat[i] for i, name in enumerate(params.point_names)}

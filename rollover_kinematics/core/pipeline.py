@@ -17,7 +17,9 @@ from rollover_kinematics.core.cfc import (CausalCfcFilter, ZeroPhaseCfcStream, c
                                           check_cfc_rate)
 from rollover_kinematics.core.navigation import TrapezoidIntegrator, remove_gravity
 from rollover_kinematics.core.offsets import Offsets, estimate_offsets
-from rollover_kinematics.core.params import ReconstructionParams
+from rollover_kinematics.core.params import ReconstructionParams, point_positions
+from rollover_kinematics.core.points import (PointKinematics, accel_at_cg, angular_acceleration,
+                                             point_kinematics)
 from rollover_kinematics.core.quality import QualityReport, inspect_and_repair
 
 FILTER_MODES = ('zero_phase', 'causal')
@@ -53,6 +55,8 @@ class Reconstruction(NamedTuple):
     offsets: Offsets
     sample_rate_hz: float
     quality: QualityReport
+    alpha_base: np.ndarray                   # rad/s^2 (N, 3), angular acceleration, base_link
+    points: dict[str, PointKinematics]       # kinematics of params.point_names
 
 
 def stamps_to_seconds(stamps_ns: np.ndarray, origin_ns: int) -> np.ndarray:
@@ -137,12 +141,31 @@ def reconstruct(samples: ImuSamples, params: ReconstructionParams,
     full = ImuSamples(repaired.stamps_ns, repaired.values[:, :3], repaired.values[:, 3:])
     rate = 1.0 / repaired.report.nominal_step_s
     conditioned, offsets = condition(full, params, rate)
+    t_s = stamps_to_seconds(conditioned.stamps_ns, conditioned.stamps_ns[0])
+    alpha_base = angular_acceleration(t_s, conditioned.gyro)
+    if any(params.imu_position_base):
+        conditioned = conditioned._replace(accel=accel_at_cg(
+            conditioned.accel, conditioned.gyro, alpha_base, np.array(params.imu_position_base)))
     integrator = KinematicsIntegrator(params, offsets.q_world_base0, full.stamps_ns[0])
     kinematics = integrator.push(conditioned)
-    if not repaired.is_input.all():
-        conditioned = _select(conditioned, repaired.is_input)
-        kinematics = _select(kinematics, repaired.is_input)
-    return Reconstruction(conditioned, kinematics, offsets, rate, repaired.report)
+    keep = repaired.is_input
+    if not keep.all():
+        conditioned, kinematics = _select(conditioned, keep), _select(kinematics, keep)
+        alpha_base = alpha_base[keep]
+    return Reconstruction(conditioned, kinematics, offsets, rate, repaired.report, alpha_base,
+                          kinematics_of_points(kinematics, alpha_base, params))
+
+
+def kinematics_of_points(kin: Kinematics, alpha_base: np.ndarray,
+                         params: ReconstructionParams) -> dict[str, PointKinematics]:
+    """Rigid-body kinematics of each named body point (core/points.py)."""
+    positions = point_positions(params)
+    if not positions:
+        return {}
+    rotation = quat.to_rotation_matrix(kin.q_world_base)
+    return {name: point_kinematics(rotation, kin.position_world, kin.velocity_world,
+                                   kin.accel_base, kin.gyro_base, alpha_base, r)
+            for name, r in positions.items()}
 
 
 class Conditioner:

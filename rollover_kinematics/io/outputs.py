@@ -10,6 +10,7 @@ stamped with its input sample's header stamp:
 - /rollover/accel_body    the same in base_link
 - /rollover/euler         geometry_msgs/Vector3Stamped: ZYX roll, pitch, yaw (rad) of
                           base_link in world
+- /rollover/points/<name>/odometry, /accel   the same for each named body point
 """
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ import numpy as np
 
 from rollover_kinematics.core import quaternion as quat
 from rollover_kinematics.core.pipeline import ImuSamples, Kinematics, stamps_to_seconds
+from rollover_kinematics.core.points import PointKinematics, angular_acceleration
 from rollover_kinematics.io import cdr
 from rollover_kinematics.io.mcap_writer import TopicArrays
 
@@ -33,6 +35,7 @@ ACCEL_BODY_TOPIC = '/rollover/accel_body'
 EULER_TOPIC = '/rollover/euler'
 TRUTH_ODOMETRY_TOPIC = '/truth/odometry'
 TRUTH_ACCEL_TOPIC = '/truth/accel'
+POINTS_PREFIX = '/rollover/points'
 
 NO_ORIENTATION = np.array([-1.0] + [0.0] * 8)   # orientation_covariance[0] = -1: not estimated
 
@@ -45,13 +48,6 @@ def xyzw(q_wxyz: np.ndarray) -> np.ndarray:
 def wxyz(q_xyzw: np.ndarray) -> np.ndarray:
     """Numpy order (w, x, y, z) from message order (x, y, z, w)."""
     return np.asarray(q_xyzw)[..., [3, 0, 1, 2]]
-
-
-def angular_acceleration(stamps_ns: np.ndarray, gyro_base: np.ndarray) -> np.ndarray:
-    """d(omega)/dt (N, 3) in rad/s^2 by central differences over the real stamps."""
-    if len(stamps_ns) < 2:
-        return np.zeros_like(gyro_base)
-    return np.gradient(gyro_base, stamps_to_seconds(stamps_ns, stamps_ns[0]), axis=0)
 
 
 def imu_topic(topic: str, samples: ImuSamples, frame_id: str = BASE_FRAME) -> TopicArrays:
@@ -79,9 +75,13 @@ def accel_topic(topic: str, stamps_ns: np.ndarray, frame_id: str, linear: np.nda
     return TopicArrays(topic, cdr.ACCEL_STAMPED, np.asarray(stamps_ns, np.int64), block)
 
 
-def kinematics_topics(conditioned: ImuSamples, kin: Kinematics) -> list[TopicArrays]:
-    """The five output topics of a reconstruction."""
-    alpha_base = angular_acceleration(kin.stamps_ns, kin.gyro_base)
+def kinematics_topics(conditioned: ImuSamples, kin: Kinematics,
+                      alpha_base: np.ndarray | None = None) -> list[TopicArrays]:
+    """The five output topics of a reconstruction (alpha_base: rad/s^2, base_link; by
+    central differences of the chunk's rates when not given)."""
+    if alpha_base is None:
+        alpha_base = angular_acceleration(stamps_to_seconds(kin.stamps_ns, kin.stamps_ns[0]),
+                                          kin.gyro_base)
     alpha_world = quat.rotate(kin.q_world_base, alpha_base)
     euler = cdr.encode_vector3_stamped(kin.stamps_ns, WORLD_FRAME, vector=kin.rpy)
     return [
@@ -91,6 +91,19 @@ def kinematics_topics(conditioned: ImuSamples, kin: Kinematics) -> list[TopicArr
         accel_topic(ACCEL_TOPIC, kin.stamps_ns, WORLD_FRAME, kin.accel_world, alpha_world),
         accel_topic(ACCEL_BODY_TOPIC, kin.stamps_ns, BASE_FRAME, kin.accel_base, alpha_base),
         TopicArrays(EULER_TOPIC, cdr.VECTOR3_STAMPED, np.asarray(kin.stamps_ns, np.int64), euler),
+    ]
+
+
+def point_topics(name: str, kin: Kinematics, point: PointKinematics,
+                 alpha_base: np.ndarray) -> list[TopicArrays]:
+    """/rollover/points/<name>/odometry (world <- the point, twist in base_link axes) and
+    /rollover/points/<name>/accel (gravity-free, world)."""
+    velocity_base = quat.rotate_inverse(kin.q_world_base, point.velocity_world)
+    return [
+        odometry_topic(f'{POINTS_PREFIX}/{name}/odometry', kin.stamps_ns, point.position_world,
+                       kin.q_world_base, velocity_base, kin.gyro_base),
+        accel_topic(f'{POINTS_PREFIX}/{name}/accel', kin.stamps_ns, WORLD_FRAME,
+                    point.accel_world, quat.rotate(kin.q_world_base, alpha_base)),
     ]
 
 

@@ -46,6 +46,18 @@ def _vector(source: str, key: str, value: Any, length: int) -> tuple[float, ...]
     return tuple(_number(source, f'{key}[{i}]', v) for i, v in enumerate(value))
 
 
+def _numbers(source: str, key: str, value: Any) -> tuple[float, ...]:
+    if not isinstance(value, (list, tuple)):
+        raise ParamError(f'{source}: parameter {key!r} must be a list of numbers, got {value!r}')
+    return tuple(_number(source, f'{key}[{i}]', v) for i, v in enumerate(value))
+
+
+def _texts(source: str, key: str, value: Any) -> tuple[str, ...]:
+    if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+        raise ParamError(f'{source}: parameter {key!r} must be a list of strings, got {value!r}')
+    return tuple(value)
+
+
 def _text(source: str, key: str, value: Any) -> str:
     if not isinstance(value, str):
         raise ParamError(f'{source}: parameter {key!r} must be a string, got {value!r}')
@@ -62,6 +74,9 @@ _CONVERTERS = {
     'gyro_cfc': _number,
     'integrator': _text,
     'max_gap_s': _number,
+    'imu_position_base': lambda s, k, v: _vector(s, k, v, 3),
+    'point_names': _texts,
+    'point_positions_base': _numbers,
 }
 assert set(_CONVERTERS) == set(PARAM_NAMES)
 

@@ -93,3 +93,25 @@ def test_bad_point_parameters():
         dolly_params(point_names=('head',), point_positions_base=(1.0, 2.0))
     with pytest.raises(ValueError, match="point name 'my head'"):
         dolly_params(point_names=('my head',), point_positions_base=(1.0, 2.0, 3.0))
+
+
+def test_validation_accelerometer_agrees_with_rigid_body_prediction():
+    """The paper's check: a second accelerometer integrated on its own lands on p_CG + M r;
+    placed wrongly in the parameters it does not."""
+    from rollover_kinematics.core.validation import validate_point_accelerometer
+    sim = simulate_dolly()
+    r = np.array([1.2, 0.0, -0.1])
+    at_point = sim.accel_body + relative_acceleration_base(sim.gyro_body, sim.angular_accel_body, r)
+    stamps = 10**18 + np.round(sim.t * 1e9).astype(np.int64)
+    params = dolly_params()
+    result = reconstruct(ImuSamples(stamps, sim.gyro_body, sim.accel_body), params)
+    args = (result.kinematics, result.alpha_base, result.offsets.q_world_base0, params,
+            result.sample_rate_hz, stamps, at_point)
+    good = validate_point_accelerometer(*args, r)
+    assert max(good.difference_at((3.0,))) < 0.005
+    truth = sim.position_world + quat.to_rotation_matrix(sim.q_world_base) @ r
+    assert np.abs(good.integrated_world - truth)[sim.t <= 3.0].max() < 0.005
+    wrong = validate_point_accelerometer(*args, r + np.array([0.0, 0.2, 0.0]))
+    assert max(wrong.difference_at((3.0,))) > 0.5
+    with pytest.raises(ValueError, match='stamps of the CG IMU'):
+        validate_point_accelerometer(*args[:5], stamps + 1, at_point, r)

@@ -26,6 +26,8 @@ class ReconstructionParams:
     imu_position_base: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, IMU rel. to CG
     point_names: tuple[str, ...] = ()                          # body points to output
     point_positions_base: tuple[float, ...] = ()               # m, 3 per point, rel. to CG
+    validation_accel_topic: str = ''                           # second accelerometer (Imu)
+    validation_accel_position_base: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m
 
     def __post_init__(self) -> None:
         if self.initial_orientation_mode not in ORIENTATION_MODES:
@@ -74,6 +76,9 @@ PARAM_DESCRIPTIONS: dict[str, str] = {
                    '(/rollover/points/<name>/...)',
     'point_positions_base': 'their positions relative to the CG, m, base_link: '
                             '[x1, y1, z1, x2, y2, z2, ...]',
+    'validation_accel_topic': 'sensor_msgs/Imu topic of a second accelerometer for the '
+                              "paper's validation ('' = none; offline only)",
+    'validation_accel_position_base': 'its position relative to the CG, m, base_link',
 }
 
 PARAM_NAMES = tuple(f.name for f in fields(ReconstructionParams))

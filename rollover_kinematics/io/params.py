@@ -77,6 +77,8 @@ _CONVERTERS = {
     'imu_position_base': lambda s, k, v: _vector(s, k, v, 3),
     'point_names': _texts,
     'point_positions_base': _numbers,
+    'validation_accel_topic': _text,
+    'validation_accel_position_base': lambda s, k, v: _vector(s, k, v, 3),
 }
 assert set(_CONVERTERS) == set(PARAM_NAMES)
 

@@ -112,6 +112,6 @@ def test_validation_accelerometer_agrees_with_rigid_body_prediction():
     truth = sim.position_world + quat.to_rotation_matrix(sim.q_world_base) @ r
     assert np.abs(good.integrated_world - truth)[sim.t <= 3.0].max() < 0.005
     wrong = validate_point_accelerometer(*args, r + np.array([0.0, 0.2, 0.0]))
-    assert max(wrong.difference_at((3.0,))) > 0.5
+    assert max(wrong.difference_at((3.0,))) > 0.2     # 0.2 m off: about 0.4 m by 3 s
     with pytest.raises(ValueError, match='stamps of the CG IMU'):
         validate_point_accelerometer(*args[:5], stamps + 1, at_point, r)

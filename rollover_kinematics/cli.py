@@ -12,6 +12,8 @@ from typing import Sequence
 
 import numpy as np
 
+from rollover_kinematics.importer import add_import_parser
+
 DEFAULT_STAMP_BASE_NS = 1_767_225_600_000_000_000   # 2026-01-01T00:00:00Z, sim time zero
 
 
@@ -23,17 +25,25 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     from rollover_kinematics.core.cfc import CfcError
     from rollover_kinematics.core.offsets import OffsetError
     from rollover_kinematics.core.quality import QualityError
+    from rollover_kinematics.io.axes import ImportDataError
     from rollover_kinematics.io.bag import BagError
     from rollover_kinematics.io.mcap_writer import McapWriterError
     from rollover_kinematics.io.params import ParamError
     return (CommandError, CfcError, OffsetError, QualityError, BagError, McapWriterError,
-            ParamError)
+            ParamError, ImportDataError)
 
 
 # --------------------------------------------------------------------------- simulate
+VALIDATION_IMU_TOPIC = '/imu/validation'
+
+
 def simulate_bag(out: Path, rate_hz: float, duration_s: float, noise: str, seed: int,
-                 overwrite: bool = False):
-    """Write the simulated dolly rollover (IMU + truth) to a rosbag2 MCAP; returns the sim."""
+                 overwrite: bool = False, validation_position=None):
+    """Write the simulated dolly rollover (IMU + truth) to a rosbag2 MCAP; returns the sim.
+
+    `validation_position` (m, base_link): also record a second accelerometer there, on
+    /imu/validation (its rates are the body rates).
+    """
     from rollover_kinematics.core import quaternion as quat
     from rollover_kinematics.core.pipeline import ImuSamples
     from rollover_kinematics.io import outputs
@@ -60,12 +70,24 @@ def simulate_bag(out: Path, rate_hz: float, duration_s: float, noise: str, seed:
         outputs.accel_topic(outputs.TRUTH_ACCEL_TOPIC, stamps, outputs.WORLD_FRAME,
                             sim.accel_world, alpha_world),
     ]
+    if validation_position is not None:
+        from rollover_kinematics.core.points import relative_acceleration_base
+        at_point = sim.accel_body + relative_acceleration_base(
+            sim.gyro_body, sim.angular_accel_body, np.asarray(validation_position, float))
+        point_sim = sim._replace(accel_body=at_point)
+        if noise == 'realistic':
+            gyro2, accel2 = add_sensor_noise(point_sim, SensorNoise(), seed + 1,
+                                             impact_times_s(scenario))
+        else:
+            gyro2, accel2 = point_sim.gyro_body, point_sim.accel_body
+        topics.append(outputs.imu_topic(VALIDATION_IMU_TOPIC, ImuSamples(stamps, gyro2, accel2)))
     write_rosbag2_mcap(out, topics, overwrite=overwrite)
     return sim
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    simulate_bag(args.output, args.rate, args.duration, args.noise, args.seed, args.force)
+    simulate_bag(args.output, args.rate, args.duration, args.noise, args.seed, args.force,
+                 args.validation_accel)
     print(args.output)
     return 0
 
@@ -78,7 +100,7 @@ def reconstruct_bag(source: Path, out: Path, params_file: Path | None, imu_topic
     from rollover_kinematics.io.bag import read_imu
     from rollover_kinematics.io.diagnostics import data_quality_topic
     from rollover_kinematics.io.mcap_writer import write_rosbag2_mcap
-    from rollover_kinematics.io.outputs import kinematics_topics
+    from rollover_kinematics.io.outputs import kinematics_topics, point_topics
     from rollover_kinematics.io.params import load_params
     from rollover_kinematics.progress import Progress
 
@@ -100,12 +122,48 @@ def reconstruct_bag(source: Path, out: Path, params_file: Path | None, imu_topic
     progress.advance()
     for line in result.quality.lines():
         print(f'data quality: {source} {imu_topic}: {line}', file=sys.stderr)
-    topics = kinematics_topics(result.conditioned, result.kinematics)
+    validation_topics = validate_second_accelerometer(source, params, result)
+    topics = kinematics_topics(result.conditioned, result.kinematics, result.alpha_base)
+    for name, point in result.points.items():
+        topics += point_topics(name, result.kinematics, point, result.alpha_base)
+    topics += validation_topics
     topics.append(data_quality_topic(int(series.stamps_ns[0]), result.quality, result.offsets))
     progress.advance()
     write_rosbag2_mcap(out, topics, overwrite=overwrite)
     progress.advance()
     return result
+
+
+def validate_second_accelerometer(source: Path, params, result) -> list:
+    """The paper's validation when params name a second accelerometer topic: prints the
+    differences at 1, 2, 3 s and returns /rollover/validation/{integrated,predicted}_position."""
+    if not params.validation_accel_topic:
+        return []
+    from rollover_kinematics.core.validation import validate_point_accelerometer
+    from rollover_kinematics.io import cdr
+    from rollover_kinematics.io.bag import read_imu
+    from rollover_kinematics.io.mcap_writer import TopicArrays
+    from rollover_kinematics.io.outputs import WORLD_FRAME
+
+    topic = params.validation_accel_topic
+    series = read_imu(source, topic)
+    try:
+        validation = validate_point_accelerometer(
+            result.kinematics, result.alpha_base, result.offsets.q_world_base0, params,
+            result.sample_rate_hz, series.stamps_ns, series.linear_acceleration,
+            np.array(params.validation_accel_position_base))
+    except ValueError as error:
+        raise CommandError(f'{source} {topic}: {error}') from None
+    at = (1.0, 2.0, 3.0)
+    figures = ', '.join(f'{d:.4f} m up to {s:g} s'
+                        for s, d in zip(at, validation.difference_at(at)))
+    print(f'validation: {topic} at {list(params.validation_accel_position_base)} m: own double '
+          f'integral vs rigid-body prediction differ by {figures}', file=sys.stderr)
+    stamps = validation.stamps_ns
+    return [TopicArrays(f'/rollover/validation/{kind}_position', cdr.VECTOR3_STAMPED, stamps,
+                        cdr.encode_vector3_stamped(stamps, WORLD_FRAME, vector=values))
+            for kind, values in (('integrated', validation.integrated_world),
+                                 ('predicted', validation.predicted_world))]
 
 
 def cmd_reconstruct(args: argparse.Namespace) -> int:
@@ -149,6 +207,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------- parser
+def _position(text: str) -> tuple[float, float, float]:
+    try:
+        values = tuple(float(v) for v in text.split(','))
+    except ValueError:
+        values = ()
+    if len(values) != 3:
+        raise argparse.ArgumentTypeError(f'expected X,Y,Z in metres, got {text!r}')
+    return values
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='rollover-kinematics',
@@ -167,8 +235,13 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument('--noise', choices=('none', 'realistic'), default='none',
                      help='sensor errors: none, or realistic (biases, white noise, ringing, '
                           '16-bit quantisation)')
+    sim.add_argument('--validation-accel', type=_position, metavar='X,Y,Z',
+                     help='also record a second accelerometer at this body point (m, '
+                          'base_link) on /imu/validation')
     sim.add_argument('--force', action='store_true', help='replace an existing output')
     sim.set_defaults(func=cmd_simulate)
+
+    add_import_parser(sub)
 
     rec = sub.add_parser('reconstruct', help='reconstruct the motion from an IMU bag',
                          description='Offset correction, SAE J211 filtering, quaternion '
@@ -193,10 +266,14 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument('--seed', type=int, default=0)
     demo.add_argument('--quiet', action='store_true', help='no progress bar')
     demo.set_defaults(func=cmd_demo)
+
+
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from rollover_kinematics.allocator import tune_allocator
+    tune_allocator()
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

@@ -4,6 +4,8 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+ISOMME_VENV := .venv-pyisomme
+ISOMME_STAMP := $(ISOMME_VENV)/.installed
 
 .PHONY: venv demo test bench clean
 
@@ -16,11 +18,17 @@ $(STAMP): setup.py requirements-ros.txt requirements-dev.txt package.xml
 	@$(BIN)/python -m pip install -q -r requirements-ros.txt -r requirements-dev.txt -e . >> $(VENV)/pip.log 2>&1 || (cat $(VENV)/pip.log; exit 1)
 	@touch $(STAMP)
 
+$(ISOMME_STAMP): requirements-pyisomme.txt
+	@test -x $(ISOMME_VENV)/bin/python || $(PYTHON) -m venv $(ISOMME_VENV)
+	@echo "installing pyisomme into $(ISOMME_VENV) (log: $(ISOMME_VENV)/pip.log)"
+	@$(ISOMME_VENV)/bin/python -m pip install -q -r requirements-pyisomme.txt > $(ISOMME_VENV)/pip.log 2>&1 || (cat $(ISOMME_VENV)/pip.log; exit 1)
+	@touch $(ISOMME_STAMP)
+
 demo: venv
 	@$(BIN)/python -m rollover_kinematics demo --out out/demo
 
-test: venv
-	@$(BIN)/python -m pytest -q test
+test: venv $(ISOMME_STAMP)
+	@ROLLOVER_PYISOMME_PYTHON=$(CURDIR)/$(ISOMME_VENV)/bin/python $(BIN)/python -m pytest -q test
 
 bench: venv
 	@$(BIN)/python bench/offline.py

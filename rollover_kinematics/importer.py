@@ -36,6 +36,7 @@ from typing import TYPE_CHECKING, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
+from rollover_kinematics.core import quality
 from rollover_kinematics.io.axes import AXES, STANDARD_GRAVITY, ImportDataError, to_rep103
 from rollover_kinematics.io.iso_mme import ROLES
 
@@ -48,7 +49,6 @@ __all__ = ['DEFAULT_STAMP_BASE_NS', 'FORMATS', 'Gap', 'ImportDataError', 'Import
 
 DEFAULT_STAMP_BASE_NS = 1_767_225_600_000_000_000   # 2026-01-01T00:00:00Z (as `simulate`)
 FORMATS = ('auto', 'iso-mme', 'csv')
-GAP_FACTOR = 1.5               # a step over 1.5 x the median step is a gap
 DEFAULT_MAX_GAP_S = 0.05
 ABSOLUTE_TIME_NS = 10**15      # |first time| over ~11.6 days: an absolute (epoch) time column
 TIME_COLUMN_NAMES = ('time', 't', 'timestamp', 'time_s', 'zeit', 'temps')
@@ -110,58 +110,33 @@ def detect_format(path: Path) -> str:
     return 'csv'
 
 
-def find_gaps(stamps_ns: np.ndarray, factor: float = GAP_FACTOR) -> tuple[np.ndarray, float]:
-    """(indices i with stamps[i+1] - stamps[i] > factor x median step, median step in ns)."""
-    steps = np.diff(np.asarray(stamps_ns, dtype=np.int64))
-    if steps.size == 0:
+def find_gaps(stamps_ns: np.ndarray) -> tuple[np.ndarray, float]:
+    """(indices i with stamps[i+1] - stamps[i] > 1.5 x median step, median step in ns)."""
+    if len(stamps_ns) < 2:
         return np.empty(0, dtype=int), math.nan
-    nominal = float(np.median(steps))
-    return np.flatnonzero(steps > factor * nominal), nominal
+    _, nominal, is_gap = quality.gap_steps(stamps_ns)
+    return np.flatnonzero(is_gap), nominal
 
 
 def bridge_gaps(samples: ImuSamples, max_gap_s: float = DEFAULT_MAX_GAP_S,
                 where: str = 'IMU record') -> tuple[ImuSamples, list[tuple[int, int]]]:
-    """Fill gaps up to `max_gap_s` by linear interpolation onto the nominal grid.
-
-    A gap of step S gets round(S / nominal) - 1 samples, evenly spaced across it (the rule
-    of core/quality.py, which `reconstruct` applies itself to gaps up to its max_gap_s).
+    """Fill gaps up to `max_gap_s` by linear interpolation onto the nominal grid, with the
+    rule `reconstruct` applies itself (core.quality.bridge_gaps).
 
     Returns the bridged samples and [(index before the gap, samples inserted)].
     """
     from rollover_kinematics.core.pipeline import ImuSamples
 
-    stamps = np.asarray(samples.stamps_ns, dtype=np.int64)
-    gaps, nominal = find_gaps(stamps)
-    if gaps.size == 0:
+    gap_index, _ = find_gaps(samples.stamps_ns)
+    if gap_index.size == 0:
         return samples, []
-    too_long = [int(i) for i in gaps if (stamps[i + 1] - stamps[i]) * 1e-9 > max_gap_s]
-    if too_long:
-        i = too_long[0]
-        raise ImportDataError(
-            f'{where}: gap of {(stamps[i + 1] - stamps[i]) * 1e-6:.3f} ms after sample {i} '
-            f'exceeds the bridging limit of {max_gap_s * 1e3:g} ms ({len(too_long)} such gaps)')
-    pieces_t, pieces_g, pieces_a, inserted = [], [], [], []
-    previous = 0
-    for i in gaps:
-        i = int(i)
-        count = int(round((stamps[i + 1] - stamps[i]) / nominal)) - 1
-        pieces_t.append(stamps[previous:i + 1])
-        pieces_g.append(samples.gyro[previous:i + 1])
-        pieces_a.append(samples.accel[previous:i + 1])
-        if count > 0:
-            fraction = np.arange(1, count + 1) / (count + 1)
-            new_t = stamps[i] + np.round(fraction * (stamps[i + 1] - stamps[i])).astype(np.int64)
-            weight = fraction[:, None]
-            pieces_t.append(new_t)
-            pieces_g.append(samples.gyro[i] + weight * (samples.gyro[i + 1] - samples.gyro[i]))
-            pieces_a.append(samples.accel[i] + weight * (samples.accel[i + 1] - samples.accel[i]))
-        inserted.append((i, max(count, 0)))
-        previous = i + 1
-    pieces_t.append(stamps[previous:])
-    pieces_g.append(samples.gyro[previous:])
-    pieces_a.append(samples.accel[previous:])
-    return ImuSamples(np.concatenate(pieces_t), np.concatenate(pieces_g),
-                      np.concatenate(pieces_a)), inserted
+    try:
+        bridged = quality.bridge_gaps(samples.stamps_ns, np.hstack([samples.gyro, samples.accel]),
+                                      max_gap_s, where)
+    except quality.QualityError as error:
+        raise ImportDataError(str(error)) from None
+    inserted = [(int(i), gap.bridged_samples) for i, gap in zip(gap_index, bridged.gaps)]
+    return ImuSamples(bridged.stamps_ns, bridged.values[:, :3], bridged.values[:, 3:]), inserted
 
 
 def _parse_mapping(items: Sequence[str] | Mapping[str, str] | None) -> dict[str, str]:

@@ -100,6 +100,55 @@ def _saturation(t_s: np.ndarray, values: np.ndarray, names: tuple[str, ...]) -> 
     return found
 
 
+class Bridged(NamedTuple):
+    stamps_ns: np.ndarray     # int64 (M,)
+    values: np.ndarray        # (M, k)
+    is_input: np.ndarray      # bool (M,): False for the inserted samples
+    gaps: tuple[Gap, ...]
+
+
+def gap_steps(stamps_ns: np.ndarray, nominal_ns: float | None = None
+              ) -> tuple[np.ndarray, float, np.ndarray]:
+    """(steps ns, nominal step ns = median unless given, bool mask of steps that are gaps)."""
+    steps = np.diff(np.asarray(stamps_ns, dtype=np.int64))
+    nominal = float(np.median(steps)) if nominal_ns is None else float(nominal_ns)
+    return steps, nominal, steps > GAP_FACTOR * nominal
+
+
+def bridge_gaps(stamps_ns: np.ndarray, values: np.ndarray, max_gap_s: float,
+                source: str = 'samples', nominal_ns: float | None = None) -> Bridged:
+    """Gaps up to `max_gap_s` filled by linear interpolation onto the nominal grid.
+
+    A gap of step S gets round(S / nominal) - 1 samples, evenly spaced across it. A longer
+    gap is a QualityError naming its start and length.
+    """
+    stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
+    steps, nominal, is_gap = gap_steps(stamps_ns, nominal_ns)
+    origin = stamps_ns[0]
+    gaps, pieces_t, pieces_v, pieces_in = [], [], [], []
+    last = 0
+    for i in np.flatnonzero(is_gap):
+        length_s = steps[i] * 1e-9
+        start_s = (stamps_ns[i] - origin) * 1e-9
+        if length_s > max_gap_s:
+            raise QualityError(f'{source}: gap of {length_s * 1e3:.3f} ms at {start_s:.6f} s is '
+                               f'longer than max_gap_s = {max_gap_s * 1e3:g} ms')
+        inserted = int(round(steps[i] / nominal)) - 1
+        fraction = np.arange(1, inserted + 1) / (inserted + 1)
+        pieces_t += [stamps_ns[last:i + 1],
+                     stamps_ns[i] + np.round(fraction * steps[i]).astype(np.int64)]
+        pieces_v += [values[last:i + 1],
+                     values[i] + fraction[:, None] * (values[i + 1] - values[i])]
+        pieces_in += [np.ones(i + 1 - last, bool), np.zeros(inserted, bool)]
+        gaps.append(Gap(float(start_s), float(length_s), inserted))
+        last = i + 1
+    pieces_t.append(stamps_ns[last:])
+    pieces_v.append(values[last:])
+    pieces_in.append(np.ones(stamps_ns.size - last, bool))
+    return Bridged(np.concatenate(pieces_t), np.concatenate(pieces_v),
+                   np.concatenate(pieces_in), tuple(gaps))
+
+
 def _repair_non_finite(stamps_ns: np.ndarray, values: np.ndarray, max_gap_s: float,
                        source: str, names: tuple[str, ...]) -> tuple[np.ndarray, list[NonFinite]]:
     """Non-finite values replaced by linear interpolation in time, per channel."""
@@ -136,12 +185,11 @@ def inspect_and_repair(stamps_ns: np.ndarray, values: np.ndarray, max_gap_s: flo
     values = np.asarray(values, dtype=float)
     if stamps_ns.size < 2:
         raise QualityError(f'{source}: {stamps_ns.size} samples: at least 2 are needed')
-    steps = _check_order(stamps_ns, source)
+    _check_order(stamps_ns, source)
     origin = stamps_ns[0]
     values, non_finite = _repair_non_finite(stamps_ns, values, max_gap_s, source, channel_names)
-    nominal = float(np.median(steps))
+    steps, nominal, is_gap = gap_steps(stamps_ns)
     ratio = steps / nominal
-    is_gap = ratio > GAP_FACTOR
     jitter = np.abs(ratio[~is_gap] - 1.0)
     max_jitter = float(jitter.max()) if jitter.size else 0.0
     if max_jitter > JITTER_LIMIT:
@@ -150,34 +198,8 @@ def inspect_and_repair(stamps_ns: np.ndarray, values: np.ndarray, max_gap_s: flo
                            f'{(stamps_ns[i] - origin) * 1e-9:.6f} s against a nominal '
                            f'{nominal * 1e-3:.3f} us (more than {JITTER_LIMIT:.0%} off); '
                            f'the CFC filter needs uniform sampling')
-    gaps, pieces_t, pieces_v, pieces_in = [], [], [], []
-    last = 0
-    for i in np.flatnonzero(is_gap):
-        length_s = steps[i] * 1e-9
-        start_s = (stamps_ns[i] - origin) * 1e-9
-        if length_s > max_gap_s:
-            raise QualityError(f'{source}: gap of {length_s * 1e3:.3f} ms at {start_s:.6f} s is '
-                               f'longer than max_gap_s = {max_gap_s * 1e3:g} ms')
-        inserted = int(round(steps[i] / nominal)) - 1
-        fraction = np.arange(1, inserted + 1) / (inserted + 1)
-        pieces_t += [stamps_ns[last:i + 1],
-                     stamps_ns[i] + np.round(fraction * steps[i]).astype(np.int64)]
-        pieces_v += [values[last:i + 1],
-                     values[i] + fraction[:, None] * (values[i + 1] - values[i])]
-        pieces_in += [np.ones(i + 1 - last, bool), np.zeros(inserted, bool)]
-        gaps.append(Gap(float(start_s), float(length_s), inserted))
-        last = i + 1
-    pieces_t.append(stamps_ns[last:])
-    pieces_v.append(values[last:])
-    pieces_in.append(np.ones(stamps_ns.size - last, bool))
+    bridged = bridge_gaps(stamps_ns, values, max_gap_s, source, nominal)
     saturation = _saturation((stamps_ns - origin) * 1e-9, values, channel_names)
-    report = QualityReport(int(stamps_ns.size), nominal * 1e-9, max_jitter, tuple(gaps),
+    report = QualityReport(int(stamps_ns.size), nominal * 1e-9, max_jitter, bridged.gaps,
                            tuple(non_finite), tuple(saturation))
-    return Repaired(np.concatenate(pieces_t), np.concatenate(pieces_v),
-                    np.concatenate(pieces_in), report)
-
-
-def window_motion(gyro: np.ndarray, accel: np.ndarray) -> tuple[float, float]:
-    """Standard deviations of |gyro| (rad/s) and |accel| (m/s^2) inside a bias window."""
-    return (float(np.std(np.linalg.norm(gyro, axis=1))),
-            float(np.std(np.linalg.norm(accel, axis=1))))
+    return Repaired(bridged.stamps_ns, bridged.values, bridged.is_input, report)

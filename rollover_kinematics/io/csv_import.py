@@ -95,8 +95,15 @@ def _find_column(name: str, headers: list[str], file: str, option: str) -> int:
     raise ImportDataError(f'{file} line 1: no column {name!r} ({option}); columns: {shown}')
 
 
+INT64_LIMIT = 2**63 - 1
+
+
 def _decimal_ns(text: str, factor_ns: int) -> int:
-    return int((Decimal(text) * factor_ns).to_integral_value())
+    """Exact ns from a decimal time text; InvalidOperation unless finite and in int64."""
+    value = Decimal(text) * factor_ns
+    if not value.is_finite() or abs(value) > INT64_LIMIT:
+        raise InvalidOperation(text)
+    return int(value.to_integral_value())
 
 
 def read_csv_imu(path: Path | str, time_column: str, accel_columns: Sequence[str],

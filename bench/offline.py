@@ -31,25 +31,8 @@ from rollover_kinematics.core import quaternion as quat  # noqa: E402
 from rollover_kinematics.core.attitude import integrate_orientation  # noqa: E402
 from rollover_kinematics.core.params import ReconstructionParams  # noqa: E402
 from rollover_kinematics.core.pipeline import ImuSamples, reconstruct  # noqa: E402
+from rollover_kinematics.core.reference import rk4_loop  # noqa: E402
 from rollover_kinematics.sim import simulate_dolly  # noqa: E402
-
-
-def paper_rk4_loop_numpy(q0, t, omega):
-    """Eq. (4)-(5) as a user would first write it: numpy arrays per sample."""
-    def f(q, w):
-        return 0.5 * quat.multiply(q, np.r_[0.0, w])
-    q = np.array(q0, float)
-    out = [q]
-    for k in range(len(t) - 1):
-        h = t[k + 1] - t[k]
-        w_mid = 0.5 * (omega[k] + omega[k + 1])
-        k1 = h * f(q, omega[k])
-        k2 = h * f(q + k1 / 2, w_mid)
-        k3 = h * f(q + k2 / 2, w_mid)
-        k4 = h * f(q + k3, omega[k + 1])
-        q = q + (k1 + 2 * k2 + 2 * k3 + k4) / 6
-        out.append(q)
-    return quat.normalize(np.array(out))
 
 
 def paper_rk4_loop(q0, t, omega):
@@ -111,7 +94,7 @@ def main() -> int:
     tuned = tune_allocator()
 
     numpy_loop_s, q_numpy_loop = best_of(
-        lambda: paper_rk4_loop_numpy(q0, sim.t, sim.gyro_body), 1)
+        lambda: rk4_loop(q0, sim.t, sim.gyro_body), 1)
     loop_s, q_loop = best_of(lambda: paper_rk4_loop(q0, sim.t, sim.gyro_body), 1)
     rows = [('Python RK4 loop, numpy per sample (baseline)', numpy_loop_s, error(q_numpy_loop)),
             ('Python RK4 loop, plain floats (hand-tuned)', loop_s, error(q_loop))]

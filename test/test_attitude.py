@@ -6,27 +6,10 @@ from scipy.spatial.transform import Rotation
 
 from rollover_kinematics.core import attitude
 from rollover_kinematics.core import quaternion as quat
+from rollover_kinematics.core.reference import rk4_loop
 
 RATE = 10_000
 T = np.arange(30_001) / RATE
-
-
-def paper_rk4_loop(q0, t, omega):
-    """The paper's algorithm as written: one RK4 step per sample pair, eq. (4)-(5)."""
-    def f(q, w):
-        return 0.5 * quat.multiply(q, np.r_[0.0, w])
-    q = np.array(q0, float)
-    out = [q]
-    for k in range(len(t) - 1):
-        h = t[k + 1] - t[k]
-        w_mid = 0.5 * (omega[k] + omega[k + 1])
-        k1 = h * f(q, omega[k])
-        k2 = h * f(q + k1 / 2, w_mid)
-        k3 = h * f(q + k2 / 2, w_mid)
-        k4 = h * f(q + k3, omega[k + 1])
-        q = q + (k1 + 2 * k2 + 2 * k3 + k4) / 6
-        out.append(q)
-    return quat.normalize(np.array(out))
 
 
 def wobbling_rates(t):
@@ -49,7 +32,7 @@ def test_rk4_equals_the_per_sample_loop():
     omega = wobbling_rates(T[:4001])
     q0 = quat.normalize(np.array([0.9, 0.1, -0.2, 0.3]))
     np.testing.assert_allclose(attitude.integrate_orientation(q0, T[:4001], omega, 'rk4'),
-                               paper_rk4_loop(q0, T[:4001], omega), atol=1e-13)
+                               rk4_loop(q0, T[:4001], omega), atol=1e-13)
 
 
 @pytest.mark.parametrize('integrator', attitude.INTEGRATORS)

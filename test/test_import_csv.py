@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from fixtures_import import direct, params, sim  # noqa: F401 (fixtures)
 from fixtures_import import G, dolly_csv_columns, write_csv
 from rollover_kinematics.cli import DEFAULT_STAMP_BASE_NS, main
 from rollover_kinematics.core import quaternion as quat
@@ -15,22 +16,6 @@ from rollover_kinematics.io.params import default_config_path, load_params
 from rollover_kinematics.sim import DollyScenario, simulate_dolly
 
 COLUMNS = dict(accel_columns='ax,ay,az', gyro_columns='wx,wy,wz')
-
-
-@pytest.fixture(scope='module')
-def sim():
-    return simulate_dolly(DollyScenario(duration_s=3.0))
-
-
-@pytest.fixture(scope='module')
-def params():
-    return load_params(default_config_path('j2114_dolly.yaml'))[0]
-
-
-@pytest.fixture(scope='module')
-def direct(sim, params):
-    stamps = DEFAULT_STAMP_BASE_NS + np.round(sim.t * 1e9).astype(np.int64)
-    return reconstruct(ImuSamples(stamps, sim.gyro_body, sim.accel_body), params)
 
 
 def assert_same(a, b):

@@ -14,6 +14,7 @@ import sys
 import numpy as np
 import pytest
 
+from fixtures_import import direct, params, sim  # noqa: F401 (fixtures)
 from fixtures_import import CODES, G, channel_text, dolly_channels, write_iso_mme, zip_directory
 from rollover_kinematics.cli import DEFAULT_STAMP_BASE_NS, main, reconstruct_bag
 from rollover_kinematics.core import quaternion as quat
@@ -27,22 +28,6 @@ from rollover_kinematics.sim import DollyScenario, simulate_dolly
 
 ATTITUDE_TOL_DEG = 1e-6
 POSITION_TOL_M = 1e-6
-
-
-@pytest.fixture(scope='module')
-def sim():
-    return simulate_dolly(DollyScenario(duration_s=3.0))
-
-
-@pytest.fixture(scope='module')
-def params():
-    return load_params(default_config_path('j2114_dolly.yaml'))[0]
-
-
-@pytest.fixture(scope='module')
-def direct(sim, params):
-    stamps = DEFAULT_STAMP_BASE_NS + np.round(sim.t * 1e9).astype(np.int64)
-    return reconstruct(ImuSamples(stamps, sim.gyro_body, sim.accel_body), params)
 
 
 @pytest.fixture(scope='module')

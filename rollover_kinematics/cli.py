@@ -268,6 +268,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(func=cmd_demo)
 
 
+    from rollover_kinematics.post import add_export_parser, add_report_parser
+    add_export_parser(sub)
+    add_report_parser(sub)
     return parser
 
 

@@ -136,3 +136,12 @@ def test_bias_window_with_motion_is_an_error():
                                   bias_window_s=(0.4, 0.8))     # the release is at 0.5 s
     with pytest.raises(OffsetError, match=r'bias_window_s \[0.4, 0.8\] contains motion'):
         reconstruct(samples, params)
+
+
+def test_a_constant_start_is_not_saturation():
+    """The quiet dolly ride of noise-free data is constant at the channel's maximum."""
+    stamps, values = ramp()
+    values = values.copy()
+    values[:, 5] = 9.0
+    values[1000:, 5] = np.linspace(8.9, 0.0, 1000)
+    assert inspect_and_repair(stamps, values).report.saturation == ()

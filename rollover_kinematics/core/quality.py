@@ -12,7 +12,8 @@ Rules (each repair is reported, nothing is changed silently):
   filtering and integration but are not output (outputs keep the input stamps); a longer
   gap is an error naming its start and length;
 - saturation: a channel that sits at its extreme value for 5 or more consecutive samples
-  is flagged with the channel and the time span (not repaired).
+  inside the record (a clipped peak) is flagged with the channel and the time span (not
+  repaired).
 """
 from __future__ import annotations
 
@@ -87,6 +88,9 @@ def _check_order(stamps_ns: np.ndarray, source: str) -> np.ndarray:
 
 
 def _saturation(t_s: np.ndarray, values: np.ndarray, names: tuple[str, ...]) -> list[Saturation]:
+    """Clipped peaks: runs of SATURATION_RUN or more samples at the channel's extreme value,
+    inside the record (a constant stretch at the start or end, such as a quiet ride, is
+    not a clipped peak)."""
     found = []
     for column, name in enumerate(names):
         channel = values[:, column]
@@ -94,7 +98,8 @@ def _saturation(t_s: np.ndarray, values: np.ndarray, names: tuple[str, ...]) -> 
             at = np.concatenate([[False], channel == extreme, [False]])
             edges = np.flatnonzero(np.diff(at.astype(np.int8)))
             for start, stop in zip(edges[::2], edges[1::2]):
-                if stop - start >= SATURATION_RUN and extreme != 0:
+                inside = start > 0 and stop < channel.size
+                if stop - start >= SATURATION_RUN and extreme != 0 and inside:
                     found.append(Saturation(name, float(extreme), float(t_s[start]),
                                             float(t_s[stop - 1])))
     return found

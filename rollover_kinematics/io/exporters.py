@@ -1,0 +1,488 @@
+"""Time histories of a reconstruction bag as CSV or as a MADYMO include file.
+
+`read_results` reads the output topics of `reconstruct` (METHOD.md, "Handing results on")
+back into arrays; `to_j211` turns them into SAE J211 axes; `write_csv` and `write_madymo`
+write them. Conventions of the files:
+
+- time: s from the first sample (the first header stamp is given in the header);
+- CG displacement: world, m, zero at the first sample;
+- Euler parameters q0..q3: the paper's (Hu et al. 2006, eq. 1), the conjugate of
+  q_world_base, so that M(q) of eq. 6 maps earth components to body components (on the
+  23 deg dolly in REP-103 axes: q = (0.9799247, -0.1993679, 0, 0));
+- Euler angles: ZYX roll, pitch, yaw of base_link in world (as /rollover/euler);
+- velocity and gravity-free acceleration of the CG in world, acceleration also in the body
+  frame; angular rate and angular acceleration in the body frame.
+
+Axes: `rep103` (default): body x forward, y left, z up; world ENU, x along the initial
+heading. `j211`: body x forward, y right, z down; world z down, x along the initial heading,
+y to its right. The two are related by a 180 deg rotation r about x, r = (0, 1, 0, 0):
+vectors v -> (vx, -vy, -vz) in both frames, q_world_base -> r (x) q (x) r* = (w, x, -y, -z).
+"""
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Callable, NamedTuple, Sequence
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from rollover_kinematics.core import quaternion as quat
+
+__all__ = ['ExportError', 'PointSeries', 'ResultSeries', 'decimation_indices', 'read_results',
+           'to_j211', 'write_csv', 'write_madymo', 'export_columns']
+
+AXES = ('rep103', 'j211')
+ANGLE_UNITS = ('deg', 'rad')
+POINTS_PREFIX = '/rollover/points/'
+MADYMO_RELEASE = 'R2021.1'
+_FLIP = np.array([1.0, -1.0, -1.0])          # 180 deg about x, on vectors
+_R_X180 = np.array([0.0, 1.0, 0.0, 0.0])     # the same rotation as a quaternion
+
+
+class ExportError(Exception):
+    """A bag cannot be exported (not a reconstruction bag, missing topic, bad option)."""
+
+
+class PointSeries(NamedTuple):
+    """Kinematics of a body point from /rollover/points/<name>/{odometry,accel} (optional)."""
+
+    name: str
+    position_world: np.ndarray        # m (N, 3)
+    velocity: np.ndarray | None       # m/s (N, 3) in velocity_frame
+    velocity_frame: str
+    accel: np.ndarray | None          # m/s^2 (N, 3) in accel_frame
+    accel_frame: str
+
+
+class ResultSeries(NamedTuple):
+    """The time histories of one reconstruction bag, all at the same stamps."""
+
+    source: str
+    axes: str                         # 'rep103' or 'j211'
+    stamps_ns: np.ndarray             # int64 (N,)
+    t: np.ndarray                     # s from the first sample
+    position_world: np.ndarray        # m (N, 3)
+    q_world_base: np.ndarray          # (N, 4) scalar first, Hamilton
+    rpy: np.ndarray                   # rad (N, 3), ZYX
+    velocity_world: np.ndarray        # m/s (N, 3)
+    velocity_base: np.ndarray         # m/s (N, 3)
+    accel_world: np.ndarray           # m/s^2 (N, 3), gravity-free
+    accel_base: np.ndarray            # m/s^2 (N, 3), gravity-free
+    gyro_base: np.ndarray             # rad/s (N, 3)
+    alpha_base: np.ndarray            # rad/s^2 (N, 3)
+    alpha_world: np.ndarray           # rad/s^2 (N, 3)
+    specific_force_base: np.ndarray | None   # m/s^2 (N, 3) of /rollover/imu_filtered
+    points: tuple[PointSeries, ...]
+
+    @property
+    def paper_euler_parameters(self) -> np.ndarray:
+        """(N, 4) q0..q3 of the paper: the conjugate of q_world_base."""
+        return quat.to_paper_euler_parameters(self.q_world_base)
+
+
+# --------------------------------------------------------------------------- reading
+def seconds_from_first(stamps_ns: np.ndarray) -> np.ndarray:
+    """(stamps - first) / 1e9: exact integer difference, one correctly rounded division."""
+    stamps = np.asarray(stamps_ns, dtype=np.int64)
+    return (stamps - stamps[0]) / 1e9
+
+
+def _frame(value, expected: str, where: str) -> None:
+    frames = set(value) if isinstance(value, list) else {value}
+    if frames != {expected}:
+        raise ExportError(f'{where}: frame {sorted(frames)} where {expected!r} is expected '
+                          '(not an output of `reconstruct`?)')
+
+
+def read_results(bag: Path | str) -> ResultSeries:
+    """Read the output topics of `reconstruct` from a bag (directory or .mcap).
+
+    Raises:
+        ExportError: Not a reconstruction bag, a topic missing or inconsistent.
+        BagError: The bag cannot be read.
+
+    """
+    from rollover_kinematics.io import cdr, outputs
+    from rollover_kinematics.io.bag import list_topics, read_topic_raw
+
+    topics = list_topics(bag)
+    expected = {outputs.ODOMETRY_TOPIC: cdr.ODOMETRY, outputs.ACCEL_TOPIC: cdr.ACCEL_STAMPED,
+                outputs.ACCEL_BODY_TOPIC: cdr.ACCEL_STAMPED,
+                outputs.EULER_TOPIC: cdr.VECTOR3_STAMPED}
+    present = ', '.join(sorted(topics)) or 'none'
+    if outputs.ODOMETRY_TOPIC not in topics:
+        raise ExportError(f'{bag} is not a reconstruction output bag: no topic '
+                          f'{outputs.ODOMETRY_TOPIC} (topics present: {present}); run '
+                          '`rollover-kinematics reconstruct` on it first')
+    for topic, msgtype in expected.items():
+        if topic not in topics:
+            raise ExportError(f'{bag}: topic {topic} missing (topics present: {present})')
+        if topics[topic][0] != msgtype:
+            raise ExportError(f'{bag}: topic {topic} is {topics[topic][0]}, expected {msgtype}')
+
+    def raw(topic):
+        return read_topic_raw(bag, topic)[1]
+
+    try:
+        odom = cdr.decode_odometry(raw(outputs.ODOMETRY_TOPIC))
+        acc = cdr.decode_accel_stamped(raw(outputs.ACCEL_TOPIC))
+        acc_b = cdr.decode_accel_stamped(raw(outputs.ACCEL_BODY_TOPIC))
+        euler = cdr.decode_vector3_stamped(raw(outputs.EULER_TOPIC))
+        imu = None
+        if topics.get(outputs.IMU_FILTERED_TOPIC, ('',))[0] == cdr.IMU:
+            imu = cdr.decode_imu(raw(outputs.IMU_FILTERED_TOPIC))
+    except cdr.CdrError as err:
+        raise ExportError(f'{bag}: cannot decode the output topics: {err}') from None
+    _frame(odom.frame_id, outputs.WORLD_FRAME, f'{bag} {outputs.ODOMETRY_TOPIC} header')
+    _frame(odom.child_frame_id, outputs.BASE_FRAME, f'{bag} {outputs.ODOMETRY_TOPIC} child')
+    _frame(acc.frame_id, outputs.WORLD_FRAME, f'{bag} {outputs.ACCEL_TOPIC}')
+    _frame(acc_b.frame_id, outputs.BASE_FRAME, f'{bag} {outputs.ACCEL_BODY_TOPIC}')
+    stamps = odom.stamps_ns
+    if stamps.size == 0:
+        raise ExportError(f'{bag}: {outputs.ODOMETRY_TOPIC} has no messages')
+    for topic, other in ((outputs.ACCEL_TOPIC, acc), (outputs.ACCEL_BODY_TOPIC, acc_b),
+                         (outputs.EULER_TOPIC, euler)):
+        if other.stamps_ns.shape != stamps.shape or np.any(other.stamps_ns != stamps):
+            raise ExportError(f'{bag}: the stamps of {topic} differ from those of '
+                              f'{outputs.ODOMETRY_TOPIC} ({other.stamps_ns.size} vs '
+                              f'{stamps.size} messages)')
+    if np.any(np.diff(stamps) <= 0):
+        raise ExportError(f'{bag}: {outputs.ODOMETRY_TOPIC} stamps are not increasing')
+    specific_force = None
+    if imu is not None and imu.stamps_ns.shape == stamps.shape and np.all(imu.stamps_ns == stamps):
+        specific_force = imu.linear_acceleration
+    q = quat.normalize(outputs.wxyz(odom.orientation))
+    points = _read_points(bag, topics, stamps)
+    return ResultSeries(
+        source=str(bag), axes='rep103', stamps_ns=stamps,
+        t=seconds_from_first(stamps),
+        position_world=odom.position, q_world_base=q, rpy=euler.vector,
+        velocity_world=quat.rotate(q, odom.linear), velocity_base=odom.linear,
+        accel_world=acc.linear, accel_base=acc_b.linear, gyro_base=odom.angular,
+        alpha_base=acc_b.angular, alpha_world=acc.angular,
+        specific_force_base=specific_force, points=points)
+
+
+def _read_points(bag, topics: dict, stamps: np.ndarray) -> tuple[PointSeries, ...]:
+    """Optional /rollover/points/<name>/odometry (+ /accel) at the CG stamps."""
+    from rollover_kinematics.io import cdr
+    from rollover_kinematics.io.bag import read_topic_raw
+
+    names = sorted(t[len(POINTS_PREFIX):-len('/odometry')] for t in topics
+                   if t.startswith(POINTS_PREFIX) and t.endswith('/odometry'))
+    out = []
+    for name in names:
+        topic = f'{POINTS_PREFIX}{name}/odometry'
+        if topics[topic][0] != cdr.ODOMETRY:
+            raise ExportError(f'{bag}: topic {topic} is {topics[topic][0]}, expected '
+                              f'{cdr.ODOMETRY}')
+        try:
+            odom = cdr.decode_odometry(read_topic_raw(bag, topic)[1])
+            accel_topic = f'{POINTS_PREFIX}{name}/accel'
+            acc = None
+            if topics.get(accel_topic, ('',))[0] == cdr.ACCEL_STAMPED:
+                acc = cdr.decode_accel_stamped(read_topic_raw(bag, accel_topic)[1])
+        except cdr.CdrError as err:
+            raise ExportError(f'{bag}: cannot decode {topic}: {err}') from None
+        if odom.stamps_ns.shape != stamps.shape or np.any(odom.stamps_ns != stamps):
+            raise ExportError(f'{bag}: the stamps of {topic} differ from those of the CG')
+        _frame(odom.frame_id, 'world', f'{bag} {topic} header')
+        vframe = odom.child_frame_id if isinstance(odom.child_frame_id, str) else '?'
+        accel, aframe = None, ''
+        if acc is not None and acc.stamps_ns.shape == stamps.shape and \
+                np.all(acc.stamps_ns == stamps) and isinstance(acc.frame_id, str):
+            accel, aframe = acc.linear, acc.frame_id
+        out.append(PointSeries(name.replace('/', '_'), odom.position, odom.linear, vframe,
+                               accel, aframe))
+    return tuple(out)
+
+
+# --------------------------------------------------------------------------- axes
+def flip_vectors(v: np.ndarray | None) -> np.ndarray | None:
+    """(vx, -vy, -vz): the 180 deg rotation about x between REP-103 and J211 axes."""
+    return None if v is None else np.asarray(v, dtype=float) * _FLIP
+
+
+def flip_quaternion(q_world_base: np.ndarray) -> np.ndarray:
+    """r (x) q (x) r*, r = (0, 1, 0, 0): q_world_base between REP-103 and J211 frames."""
+    r = np.broadcast_to(_R_X180, np.shape(q_world_base))
+    return quat.multiply(quat.multiply(r, q_world_base), quat.conjugate(r))
+
+
+def to_j211(series: ResultSeries) -> ResultSeries:
+    """The same histories in the other axes (REP-103 <-> J211; the map is its own inverse)."""
+    q = flip_quaternion(series.q_world_base)
+    flip = flip_vectors
+    points = tuple(p._replace(position_world=flip(p.position_world), velocity=flip(p.velocity),
+                              accel=flip(p.accel)) for p in series.points)
+    return series._replace(
+        axes='j211' if series.axes == 'rep103' else 'rep103',
+        position_world=flip(series.position_world), q_world_base=q,
+        rpy=series.rpy * np.array([1.0, -1.0, -1.0]),   # = quat.to_rpy(q) (ZYX, same roll)
+        velocity_world=flip(series.velocity_world), velocity_base=flip(series.velocity_base),
+        accel_world=flip(series.accel_world), accel_base=flip(series.accel_base),
+        gyro_base=flip(series.gyro_base), alpha_base=flip(series.alpha_base),
+        alpha_world=flip(series.alpha_world),
+        specific_force_base=flip(series.specific_force_base), points=points)
+
+
+def in_axes(series: ResultSeries, axes: str) -> ResultSeries:
+    if axes not in AXES:
+        raise ExportError(f"axes must be one of {', '.join(AXES)}, got {axes!r}")
+    return series if series.axes == axes else to_j211(series)
+
+
+# --------------------------------------------------------------------------- decimation
+def decimation_indices(t: np.ndarray, every: int | None = None,
+                       rate_hz: float | None = None) -> np.ndarray:
+    """Indices of every Nth sample (N from `every` or from the median step and `rate_hz`).
+
+    The last sample is always kept, so that a table covers the whole record.
+    """
+    n = len(t)
+    if every is not None and rate_hz is not None:
+        raise ExportError('give --every or --rate, not both')
+    if rate_hz is not None:
+        if not rate_hz > 0 or not math.isfinite(rate_hz):
+            raise ExportError(f'--rate must be a positive number of Hz, got {rate_hz}')
+        step = float(np.median(np.diff(t))) if n > 1 else 1.0
+        every = max(1, int(round(1.0 / (rate_hz * step)))) if step > 0 else 1
+    every = 1 if every is None else every
+    if every < 1:
+        raise ExportError(f'--every must be a positive integer, got {every}')
+    idx = np.arange(0, n, every)
+    if n and idx[-1] != n - 1:
+        idx = np.append(idx, n - 1)
+    return idx
+
+
+# --------------------------------------------------------------------------- columns
+class Column(NamedTuple):
+    name: str          # CSV column name, unit in the name
+    unit: str
+    description: str
+    values: np.ndarray
+
+
+def export_columns(series: ResultSeries, angles: str = 'deg') -> list[Column]:
+    """The exported columns of `series` (in its axes), in file order."""
+    if angles not in ANGLE_UNITS:
+        raise ExportError(f"angle unit must be deg or rad, got {angles!r}")
+    ang = np.degrees if angles == 'deg' else (lambda a: np.asarray(a, dtype=float))
+    rate_unit = 'deg/s' if angles == 'deg' else 'rad/s'
+    au = 'deg' if angles == 'deg' else 'rad'
+    tag = angles
+    cols = [Column('t_s', 's', 'time from the first sample', series.t)]
+
+    def xyz(prefix, unit, suffix, values, what):
+        for i, axis in enumerate('xyz'):
+            cols.append(Column(f'{prefix}{axis}_{suffix}', unit, f'{what}, {axis}', values[:, i]))
+
+    xyz('', 'm', 'm', series.position_world, 'CG displacement, world')
+    ep = series.paper_euler_parameters
+    for i in range(4):
+        cols.append(Column(f'q{i}', '1', f'Euler parameter q{i} (paper, conjugate of '
+                                         'q_world_base)', ep[:, i]))
+    for i, name in enumerate(('roll', 'pitch', 'yaw')):
+        cols.append(Column(f'{name}_{tag}', au, f'ZYX {name}, base in world', ang(series.rpy[:, i])))
+    cols.append(Column(f'roll_unwrapped_{tag}', au, 'roll unwrapped (continuous through rolls)',
+                       ang(np.unwrap(series.rpy[:, 0]))))
+    xyz('v', 'm/s', 'm_s', series.velocity_world, 'CG velocity, world')
+    xyz('a', 'm/s^2', 'world_m_s2', series.accel_world,
+        'CG acceleration, gravity-free, world')
+    xyz('a', 'm/s^2', 'body_m_s2', series.accel_base, 'CG acceleration, gravity-free, body')
+    xyz('w', rate_unit, f'body_{tag}_s', ang(series.gyro_base), 'angular rate, body')
+    xyz('alpha', f'{rate_unit}^2', f'body_{tag}_s2',
+        ang(series.alpha_base), 'angular acceleration, body')
+    for p in series.points:
+        xyz(f'{p.name}_', 'm', 'm', p.position_world, f'point {p.name} position, world')
+        if p.velocity is not None:
+            xyz(f'{p.name}_v', 'm/s', f'{p.velocity_frame}_m_s', p.velocity,
+                f'point {p.name} velocity, {p.velocity_frame}')
+        if p.accel is not None:
+            xyz(f'{p.name}_a', 'm/s^2', f'{p.accel_frame}_m_s2', p.accel,
+                f'point {p.name} acceleration, {p.accel_frame}')
+    return cols
+
+
+def _frames_text(axes: str) -> list[str]:
+    if axes == 'j211':
+        return ['axes: SAE J211 (j211)',
+                'body frame: x forward, y right, z down (base_link turned 180 deg about x)',
+                'world frame: earth, z down, x along the initial heading, y to its right, '
+                'origin at the CG at the first sample',
+                'conversion from REP-103: vectors (x, y, z) -> (x, -y, -z); '
+                'q_world_base -> r q r*, r = (0, 1, 0, 0): (w, x, y, z) -> (w, x, -y, -z)']
+    return ['axes: REP-103 (rep103)',
+            'body frame: base_link, x forward, y left, z up',
+            'world frame: ENU, z up, x along the initial heading, origin at the CG at the '
+            'first sample']
+
+
+def _conventions_text(series: ResultSeries) -> list[str]:
+    return [
+        'Euler parameters q0..q3: the paper\'s (Hu, Neal-Sturgess & Hassan 2006, eq. 1): '
+        'q = conjugate of q_world_base (Hamilton, scalar first); M(q) of eq. 6 maps world '
+        'components to body components; |q| = 1',
+        'Euler angles: ZYX roll, pitch, yaw of the body in the world frame '
+        f'(axes {series.axes}); roll_unwrapped is roll made continuous',
+        'accelerations: gravity removed (inertial CG acceleration); angular acceleration: '
+        'central differences of the angular rate',
+    ]
+
+
+def _atomic_write(path: Path, overwrite: bool, write: Callable[[object], None]) -> Path:
+    """Write through `write(file)` to a temporary file next to `path`, then rename."""
+    path = Path(path)
+    if path.is_dir():
+        raise ExportError(f'{path} is a directory')
+    if (path.exists() or path.is_symlink()) and not overwrite:
+        raise ExportError(f'{path} exists already, not overwriting (pass --force)')
+    parent = path.parent if str(path.parent) else Path('.')
+    if not parent.is_dir():
+        raise ExportError(f'{path}: directory {parent} does not exist')
+    fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.partial', dir=parent)
+    try:
+        with os.fdopen(fd, 'w', encoding='utf-8', newline='\n') as file:
+            write(file)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _rows(cols: Sequence[np.ndarray], idx: np.ndarray, sep: str) -> str:
+    """Text rows, numbers as Python repr (shortest string that reads back exactly)."""
+    table = np.column_stack([np.asarray(c, dtype=float)[idx] for c in cols]).tolist()
+    return ''.join(sep.join(map(repr, row)) + '\n' for row in table)
+
+
+# --------------------------------------------------------------------------- CSV
+def write_csv(series: ResultSeries, path: Path | str, *, angles: str = 'deg',
+              indices: np.ndarray | None = None, overwrite: bool = False) -> Path:
+    """Write a CSV: `#` header lines, one column-name line, then one row per sample."""
+    cols = export_columns(series, angles)
+    idx = np.arange(len(series.t)) if indices is None else np.asarray(indices)
+    header = [
+        'rollover_kinematics CSV export of a reconstruction (Hu, Neal-Sturgess & Hassan 2006)',
+        f'source bag: {series.source}',
+        f'first sample stamp: {int(series.stamps_ns[0])} ns (t_s = 0)',
+        f'samples: {len(idx)} of {len(series.t)}'
+        + ('' if len(idx) == len(series.t) else ' (every Nth sample, the last one kept; '
+           'no filtering before decimation)'),
+        *_frames_text(series.axes), *_conventions_text(series),
+        f'angles in {angles}; angular rates in {angles}/s, angular accelerations in '
+        f'{angles}/s^2',
+        'numbers: shortest decimal that reads back to the same float64',
+        'columns (name: unit, description):',
+        *[f'  {c.name}: {c.unit}, {c.description}' for c in cols],
+    ]
+
+    def write(file):
+        file.write(''.join(f'# {line}\n' for line in header))
+        file.write(','.join(c.name for c in cols) + '\n')
+        file.write(_rows([c.values for c in cols], idx, ','))
+    return _atomic_write(Path(path), overwrite, write)
+
+
+def read_csv(path: Path | str) -> tuple[list[str], np.ndarray]:
+    """Column names and (N, ncols) values of a CSV written by `write_csv`."""
+    lines = [ln for ln in Path(path).read_text(encoding='utf-8').splitlines()
+             if not ln.startswith('#')]
+    names = lines[0].split(',')
+    data = np.array([[float(v) for v in ln.split(',')] for ln in lines[1:]])
+    return names, data.reshape(-1, len(names))
+
+
+# --------------------------------------------------------------------------- MADYMO
+def _comment(text: str) -> str:
+    """An XML comment ('--' is not allowed inside one)."""
+    while '--' in text:
+        text = text.replace('--', '- -')
+    return f'<!--\n{text}\n-->\n'
+
+
+def madymo_functions(series: ResultSeries, with_angles: bool = False
+                     ) -> list[tuple[str, str, np.ndarray]]:
+    """(NAME, description, values) of each FUNCTION.XY, SI units (m, rad)."""
+    ep = series.paper_euler_parameters
+    funcs = [(f'CG_D{i + 1}_{axis.upper()}', f'CG displacement {axis}, world, m',
+              series.position_world[:, i]) for i, axis in enumerate('xyz')]
+    funcs += [(f'CG_EP{i}', f'Euler parameter q{i} (paper convention), 1', ep[:, i])
+              for i in range(4)]
+    if with_angles:
+        funcs += [(f'CG_{name.upper()}', f'ZYX {name}, rad, unwrapped' if name == 'roll'
+                   else f'ZYX {name}, rad', values) for name, values in
+                  (('roll', np.unwrap(series.rpy[:, 0])), ('pitch', series.rpy[:, 1]),
+                   ('yaw', series.rpy[:, 2]))]
+    return funcs
+
+
+def write_madymo(series: ResultSeries, path: Path | str, *, indices: np.ndarray | None = None,
+                 with_angles: bool = False, first_id: int = 1, overwrite: bool = False,
+                 release: str = MADYMO_RELEASE) -> Path:
+    """Write a MADYMO XML include file: one FUNCTION.XY per coordinate of the free joint."""
+    if first_id < 1:
+        raise ExportError(f'--id-start must be a positive integer, got {first_id}')
+    idx = np.arange(len(series.t)) if indices is None else np.asarray(indices)
+    funcs = madymo_functions(series, with_angles)
+    frames = _frames_text(series.axes)
+    note = '\n'.join([
+        'rollover_kinematics: prescribed CG motion of a rollover test (Hu, Neal-Sturgess &',
+        'Hassan 2006): the 3 translations D1-D3 and the 4 Euler parameters of a free joint',
+        'between the reference space and the vehicle body, as the paper fed MADYMO.',
+        f'source bag: {series.source}',
+        f'first sample stamp: {int(series.stamps_ns[0])} ns = time 0 s',
+        f'samples: {len(idx)} of {len(series.t)}'
+        + ('' if len(idx) == len(series.t) else ' (every Nth sample, last kept, no filtering)'),
+        'units: SI (time s, displacement m, angles rad, Euler parameters dimensionless)',
+        *frames,
+        'XI = time from the first sample (s); YI = the coordinate.',
+        'Euler parameters EP0..EP3 = the paper\'s q0..q3 (eq. 1): the conjugate of the',
+        'Hamilton quaternion q_world_base (scalar EP0 first); M(q) of the paper\'s eq. 6 with',
+        'these maps reference-space (world) components to body components; EP0^2 + ... = 1.',
+        'D1-D3: CG displacement in the world frame above, zero at time 0.',
+        '',
+        'TO BE CHECKED: the binding of these functions to the free joint (the MOTION.* element',
+        'that prescribes joint coordinates, the order and sign convention of MADYMO\'s own',
+        'Euler parameters, and whether D1-D3 are expressed in the reference space or in the',
+        'joint\'s first coordinate system) is NOT confirmed here: check it against the',
+        'installed mtd_3d.dtd and the MADYMO Reference Manual before use. The initial state',
+        'of the joint (INITIAL.JOINT_POS) must match the first row of each function.',
+        'Use from the main deck with <INCLUDE FILE="this file"/>; FUNC_MOD can rescale.',
+        'Functions (ID NAME: content):',
+        *[f'  {first_id + k} {name}: {desc}' for k, (name, desc, _) in enumerate(funcs)],
+    ])
+
+    def write(file):
+        file.write('<?xml version="1.0" encoding="UTF-8"?>\n')
+        file.write(f'<MADYMO_INCLUDE RELEASE={quoteattr(release)}>\n')
+        file.write(_comment(note))
+        for k, (name, desc, values) in enumerate(funcs):
+            file.write(f'<FUNCTION.XY ID="{first_id + k}" NAME={quoteattr(name)}>\n')
+            file.write('  <TABLE TYPE="XY_PAIR">\n<![CDATA[| XI YI |\n')
+            file.write(_rows([series.t, values], idx, ' '))
+            file.write(']]>\n  </TABLE>\n</FUNCTION.XY>\n')
+        file.write('</MADYMO_INCLUDE>\n')
+    return _atomic_write(Path(path), overwrite, write)
+
+
+def read_madymo(path: Path | str) -> dict[str, tuple[int, np.ndarray]]:
+    """{NAME: (ID, (N, 2) time/value table)} of a MADYMO include file of FUNCTION.XY."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(path).getroot()
+    out = {}
+    for func in root.iter('FUNCTION.XY'):
+        text = func.find('TABLE').text
+        lines = [ln.strip() for ln in text.strip().splitlines()]
+        if lines and lines[0].startswith('|'):
+            lines = lines[1:]
+        table = np.array([[float(v) for v in ln.split()] for ln in lines if ln])
+        out[func.get('NAME')] = (int(func.get('ID')), table.reshape(-1, 2))
+    return out

@@ -1,0 +1,210 @@
+"""`rollover-kinematics report`: PNG figures and an index.html of a reconstruction bag.
+
+`write_report(bag, out_dir)` reads the output topics of `reconstruct` (and truth from the bag
+or a second bag when present), draws the figures into a temporary directory next to
+`out_dir` and renames it into place when complete. matplotlib (Agg) is imported lazily.
+"""
+from __future__ import annotations
+
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from rollover_kinematics.io.exporters import ResultSeries, read_results
+
+__all__ = ['ReportError', 'write_report', 'read_quality', 'summary_rows']
+
+STANDARD_GRAVITY = 9.80665
+_LEVELS = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
+
+
+class ReportError(Exception):
+    """A report cannot be written (output exists, truth bag without truth ...)."""
+
+
+def read_quality(bag):
+    """Statuses of /rollover/data_quality (DiagnosticArray), or None without the topic."""
+    from rollover_kinematics.io.bag import list_topics, read_topic_raw
+    from rollover_kinematics.io.cdr import jazzy_typestore
+    from rollover_kinematics.io.diagnostics import DATA_QUALITY_TOPIC, DIAGNOSTIC_ARRAY
+    from rollover_kinematics.report.html import QualityStatus
+
+    if DATA_QUALITY_TOPIC not in list_topics(bag):
+        return None
+    store = jazzy_typestore()
+    out = []
+    for raw in read_topic_raw(bag, DATA_QUALITY_TOPIC)[1]:
+        try:
+            msg = store.deserialize_cdr(bytes(raw), DIAGNOSTIC_ARRAY)
+        except Exception as err:  # noqa: BLE001 - rosbags parses untrusted bytes
+            raise ReportError(f'{bag} {DATA_QUALITY_TOPIC}: cannot decode a '
+                              f'{DIAGNOSTIC_ARRAY}: {type(err).__name__}: {err}') from None
+        for st in msg.status:
+            level = int(st.level[0] if isinstance(st.level, (bytes, bytearray)) else st.level)
+            out.append(QualityStatus(_LEVELS.get(level, str(level)), st.name, st.message,
+                                     tuple((kv.key, kv.value) for kv in st.values)))
+    return out
+
+
+def _truth_series(series: ResultSeries, truth_bag):
+    from rollover_kinematics.cli import read_truth
+    from rollover_kinematics.core import quaternion as quat
+    from rollover_kinematics.report.figures import TruthSeries
+
+    truth = read_truth(Path(truth_bag))
+    if truth is None:
+        return None
+    common, ours, theirs = np.intersect1d(series.stamps_ns, truth.stamps_ns,
+                                          return_indices=True)
+    if common.size == 0:
+        raise ReportError(f'truth bag {truth_bag} shares no stamps with {series.source}')
+    q = quat.normalize(truth.q_world_base[theirs])
+    return TruthSeries(str(truth_bag), ours, series.t[ours], truth.position_world[theirs], q,
+                       quat.to_rpy(q), quat.rotate(q, truth.velocity_base[theirs]),
+                       truth.accel_world[theirs])
+
+
+def gravity_used(series: ResultSeries) -> float:
+    """g of the reconstruction: specific force minus gravity-free acceleration, world z."""
+    from rollover_kinematics.core import quaternion as quat
+    if series.specific_force_base is None:
+        return STANDARD_GRAVITY
+    f_z = quat.rotate(series.q_world_base, series.specific_force_base)[:, 2]
+    g = float(np.median(f_z - series.accel_world[:, 2]))
+    return g if 9.0 < g < 10.5 else STANDARD_GRAVITY
+
+
+def _kinematics(series: ResultSeries):
+    from rollover_kinematics.core.pipeline import Kinematics
+    return Kinematics(series.stamps_ns, series.q_world_base, series.rpy, series.position_world,
+                      series.velocity_world, series.velocity_base, series.accel_world,
+                      series.accel_base, series.gyro_base)
+
+
+def summary_rows(series: ResultSeries, truth, gravity: float, truth_bag=None):
+    """(label, value) rows of the summary table; the numbers also appear in index.html."""
+    from rollover_kinematics.summary import motion_summary, truth_errors
+
+    motion = motion_summary(_kinematics(series))
+    step = float(np.median(np.diff(series.t))) if len(series.t) > 1 else float('nan')
+    peak_a = float(np.max(np.linalg.norm(series.accel_world, axis=1)))
+    rows = [('source bag', series.source),
+            ('samples', f'{len(series.t)}'),
+            ('sample rate', f'{1.0 / step:.6g} Hz' if step > 0 else 'n/a'),
+            ('duration', f'{motion.duration_s:.3f} s'),
+            ('peak roll rate', f'{motion.peak_roll_rate_deg_s:.1f} deg/s'),
+            ('number of rolls (net roll / 360 deg)', f'{motion.rolls:.2f}'),
+            ('maximum CG displacement', f'{motion.max_displacement_m:.3f} m'),
+            ('final CG position (x, y, z, world ENU)',
+             ', '.join(f'{v:.3f}' for v in motion.final_position_m) + ' m'),
+            ('peak CG acceleration (gravity removed)', f'{peak_a / gravity:.2f} g'),
+            ('initial Euler parameters q0..q3 (paper)',
+             ', '.join(f'{round(v, 7) + 0.0:.7f}' for v in series.paper_euler_parameters[0])),
+            ('gravity used by the reconstruction', f'{gravity:.5f} m/s^2')]
+    if truth is not None:
+        from rollover_kinematics.io.outputs import Truth
+        full = Truth(series.stamps_ns[truth.index], truth.position_world, truth.q_world_base,
+                     np.zeros_like(truth.position_world), np.zeros_like(truth.position_world),
+                     truth.accel_world)
+        at = tuple(s for s in (1.0, 2.0, 3.0) if s < motion.duration_s)
+        err = truth_errors(_kinematics(series), full, at)
+        rows.append(('truth', str(truth.source)))
+        for s, o, d in zip(err.at_s, err.orientation_deg, err.displacement_m):
+            rows.append((f'max error up to t = {s:.1f} s', f'{o:.3g} deg, {d:.3g} m'))
+        rows.append(('max error, whole record',
+                     f'{err.orientation_full_deg:.3g} deg, {err.displacement_full_m:.3g} m'))
+    elif truth_bag is None:
+        rows.append(('truth', 'none in the bag (give --truth SIM_BAG to compare)'))
+    return rows
+
+
+def _check_destination(out_dir: Path, overwrite: bool) -> None:
+    if not (out_dir.exists() or out_dir.is_symlink()):
+        return
+    if not overwrite:
+        raise ReportError(f'{out_dir} exists already, not overwriting (pass --force)')
+    if not out_dir.is_dir() or out_dir.is_symlink():
+        raise ReportError(f'refusing to replace {out_dir}: not a directory')
+    if not (out_dir / 'index.html').exists() and any(out_dir.iterdir()):
+        raise ReportError(f'refusing to replace {out_dir}: not a report directory (no '
+                          'index.html) and not empty')
+
+
+def write_report(bag, out_dir, *, truth_bag=None, overwrite: bool = False,
+                 filmstrip_step_s: float = 0.25) -> Path:
+    """Write the figures and index.html into `out_dir`; returns the index.html path.
+
+    Raises:
+        ExportError: Not a reconstruction bag (see exporters.read_results).
+        ReportError: Output exists without `overwrite`, truth bag without truth ...
+        BagError: A bag cannot be read.
+
+    """
+    from rollover_kinematics.report import figures as fg
+    from rollover_kinematics.report.html import Figure, render_index
+
+    out_dir = Path(out_dir)
+    if not filmstrip_step_s > 0:
+        raise ReportError(f'--filmstrip-step must be positive, got {filmstrip_step_s}')
+    _check_destination(out_dir, overwrite)
+    parent = out_dir.parent
+    if not parent.is_dir():
+        raise ReportError(f'{out_dir}: directory {parent} does not exist')
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise ReportError('report needs matplotlib: pip install matplotlib') from None
+    series = read_results(bag)
+    truth = _truth_series(series, truth_bag if truth_bag is not None else bag)
+    if truth_bag is not None and truth is None:
+        raise ReportError(f'truth bag {truth_bag} has no /truth/odometry and /truth/accel')
+    quality = read_quality(bag)
+    gravity = gravity_used(series)
+    data = fg.ReportData(series, truth, gravity)
+
+    tmp = Path(tempfile.mkdtemp(prefix=f'.{out_dir.name}.partial-', dir=parent))
+    try:
+        figures: list[Figure] = []
+
+        def add(name, caption):
+            if name is not None:
+                figures.append(Figure(name, caption))
+        add(fg.euler_parameters(data, tmp), "Euler parameters q0..q3 against time (the "
+            "paper's convention, conjugate of q_world_base)")
+        add(fg.cg_displacement(data, tmp), 'CG displacement X, Y, Z, world ENU')
+        add(fg.euler_angles(data, tmp), 'ZYX Euler angles roll, pitch, yaw (deg)')
+        add(fg.velocity(data, tmp), 'CG velocity, world ENU (m/s)')
+        add(fg.acceleration(data, tmp), 'CG acceleration, gravity removed, world (g)')
+        add(fg.angular_rate(data, tmp), 'angular rates, body frame (deg/s)')
+        add(fg.gravity_removal(data, tmp), 'vertical acceleration, velocity and displacement '
+            'with and without gravity removal (without: /rollover/imu_filtered specific force '
+            'rotated to world)')
+        add(fg.filmstrip(data, tmp, filmstrip_step_s), 'attitude filmstrip: the vehicle as a '
+            'box at key times, seen from behind; roof red, front amber, floor and wheels dark')
+        add(fg.truth_errors(data, tmp), 'errors against truth: attitude (deg) and CG '
+            'displacement (m)')
+        notes = []
+        if series.specific_force_base is None:
+            notes.append('no /rollover/imu_filtered at the result stamps: the figure with and '
+                         'without gravity removal is left out')
+        rows = summary_rows(series, truth, gravity, truth_bag)
+        html = render_index(f'Rollover reconstruction report: {Path(series.source).name}',
+                            rows, quality, figures, notes)
+        (tmp / 'index.html').write_text(html, encoding='utf-8')
+        tmp.chmod(0o755)
+        _check_destination(out_dir, overwrite)
+        old = None
+        if out_dir.exists():
+            old = Path(tempfile.mkdtemp(prefix=f'.{out_dir.name}.old-', dir=parent))
+            old.rmdir()
+            out_dir.rename(old)
+        tmp.rename(out_dir)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out_dir / 'index.html'
+

@@ -1,0 +1,193 @@
+"""`rollover-kinematics export`: CSV and MADYMO files of a reconstructed simulated bag."""
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+from rollover_kinematics import cli
+from rollover_kinematics.core import quaternion as quat
+from rollover_kinematics.io import cdr, exporters as ex, outputs
+from rollover_kinematics.io.bag import read_topic_raw
+from rollover_kinematics.io.params import default_config_path
+
+PAPER_Q0 = (0.9799247, -0.1993679, 0.0, 0.0)   # paper's value, sign of q1 for REP-103 roll +23
+
+
+@pytest.fixture(scope='module')
+def bags(tmp_path_factory):
+    root = tmp_path_factory.mktemp('export')
+    sim, rec = root / 'sim', root / 'rec'
+    cli.simulate_bag(sim, 10000.0, 1.0, 'none', 0)
+    cli.reconstruct_bag(sim, rec, default_config_path('j2114_dolly.yaml'), '/imu/data_raw',
+                        quiet=True)
+    return sim, rec
+
+
+def _export(tmp_path, rec, name, *args):
+    out = tmp_path / name
+    assert cli.main(['export', str(rec), '-o', str(out), *args]) == 0
+    return out
+
+
+def test_csv_parsed_back_equals_bag_arrays(bags, tmp_path):
+    _, rec = bags
+    out = _export(tmp_path, rec, 'rec.csv', '--format', 'csv')
+    text = out.read_text()
+    header = [ln for ln in text.splitlines() if ln.startswith('#')]
+    assert any('source bag:' in ln and str(rec) in ln for ln in header)
+    assert any('REP-103' in ln for ln in header) and any('m/s^2' in ln for ln in header)
+    names, data = ex.read_csv(out)
+    col = {n: data[:, i] for i, n in enumerate(names)}
+    assert names[:8] == ['t_s', 'x_m', 'y_m', 'z_m', 'q0', 'q1', 'q2', 'q3']
+
+    odom = cdr.decode_odometry(read_topic_raw(rec, outputs.ODOMETRY_TOPIC)[1])
+    acc = cdr.decode_accel_stamped(read_topic_raw(rec, outputs.ACCEL_TOPIC)[1])
+    acc_b = cdr.decode_accel_stamped(read_topic_raw(rec, outputs.ACCEL_BODY_TOPIC)[1])
+    euler = cdr.decode_vector3_stamped(read_topic_raw(rec, outputs.EULER_TOPIC)[1])
+    n = odom.stamps_ns.size
+    assert data.shape[0] == n == 10001
+    np.testing.assert_array_equal(col['t_s'], (odom.stamps_ns - odom.stamps_ns[0]) / 1e9)
+    pos = np.column_stack([col['x_m'], col['y_m'], col['z_m']])
+    np.testing.assert_array_equal(pos, odom.position)
+    q_paper = np.column_stack([col[f'q{i}'] for i in range(4)])
+    np.testing.assert_allclose(q_paper, quat.conjugate(outputs.wxyz(odom.orientation)),
+                               rtol=0, atol=1e-14)
+    # degrees in the file: exactly np.degrees of the bag's radians
+    np.testing.assert_array_equal(np.column_stack(
+        [col['roll_deg'], col['pitch_deg'], col['yaw_deg']]), np.degrees(euler.vector))
+    v_world = quat.rotate(outputs.wxyz(odom.orientation), odom.linear)
+    np.testing.assert_allclose(np.column_stack([col['vx_m_s'], col['vy_m_s'], col['vz_m_s']]),
+                               v_world, rtol=0, atol=1e-12)
+    for frame, msg in (('world', acc), ('body', acc_b)):
+        np.testing.assert_array_equal(
+            np.column_stack([col[f'a{a}_{frame}_m_s2'] for a in 'xyz']), msg.linear)
+    np.testing.assert_array_equal(
+        np.column_stack([col[f'w{a}_body_deg_s'] for a in 'xyz']), np.degrees(odom.angular))
+    np.testing.assert_array_equal(
+        np.column_stack([col[f'alpha{a}_body_deg_s2'] for a in 'xyz']),
+        np.degrees(acc_b.angular))
+    # the simulated dolly: 3 s = 0 ... 1.0 s, rolling away from the dolly after 0.5 s
+    assert col['t_s'][-1] == 1.0
+    assert col['roll_unwrapped_deg'][-1] > 100.0
+
+
+def test_paper_euler_parameters_on_the_dolly(bags):
+    _, rec = bags
+    series = ex.read_results(rec)
+    # q_world_base of roll +23 deg is (cos 11.5, +sin 11.5, 0, 0); the paper's is its conjugate
+    np.testing.assert_allclose(series.q_world_base[0], [PAPER_Q0[0], -PAPER_Q0[1], 0, 0],
+                               atol=1e-7)
+    np.testing.assert_allclose(series.paper_euler_parameters[0], PAPER_Q0, atol=1e-7)
+    np.testing.assert_allclose(np.abs(series.paper_euler_parameters[0]),
+                               (0.9799247, 0.1993679, 0, 0), atol=1e-7)   # paper's magnitudes
+    for s in (series, ex.to_j211(series)):
+        np.testing.assert_allclose(np.linalg.norm(s.paper_euler_parameters, axis=1), 1.0,
+                                   atol=1e-12)
+    # roll is about x, which both axis sets share: the same Euler parameters in J211
+    np.testing.assert_allclose(ex.to_j211(series).paper_euler_parameters[0], PAPER_Q0,
+                               atol=1e-7)
+    # paper's eq. 6 with the paper's q maps world to body: gravity direction on the dolly
+    m = quat.to_rotation_matrix(series.paper_euler_parameters[0])
+    np.testing.assert_allclose(m @ [0, 0, 1.0], [0, np.sin(np.radians(23)),
+                                                 np.cos(np.radians(23))], atol=1e-7)
+
+
+def test_j211_axes_round_trip_and_rotation(bags, tmp_path):
+    _, rec = bags
+    s = ex.read_results(rec)
+    j = ex.to_j211(s)
+    back = ex.to_j211(j)
+    assert j.axes == 'j211' and back.axes == 'rep103'
+    for name in ('position_world', 'q_world_base', 'rpy', 'velocity_world', 'velocity_base',
+                 'accel_world', 'accel_base', 'gyro_base', 'alpha_base', 'alpha_world',
+                 'specific_force_base'):
+        np.testing.assert_array_equal(getattr(back, name), getattr(s, name), err_msg=name)
+    # q_j211 = r q r* rotates J211 body vectors into the J211 world frame
+    rng = np.random.default_rng(1)
+    v_base = rng.normal(size=(len(s.t), 3))
+    flip = np.array([1.0, -1.0, -1.0])
+    np.testing.assert_allclose(quat.rotate(j.q_world_base, v_base * flip),
+                               quat.rotate(s.q_world_base, v_base) * flip, atol=1e-12)
+    # body velocity and world velocity stay consistent in J211
+    np.testing.assert_allclose(quat.rotate(j.q_world_base, j.velocity_base), j.velocity_world,
+                               atol=1e-12)
+    # Euler angles of J211 are those of its quaternion (roll same, pitch and yaw negated)
+    np.testing.assert_allclose(np.sin(quat.to_rpy(j.q_world_base) - j.rpy), 0, atol=1e-9)
+    # gravity-free vertical acceleration: J211 z is down
+    np.testing.assert_array_equal(j.accel_world[:, 2], -s.accel_world[:, 2])
+    out = _export(tmp_path, rec, 'j211.csv', '--format', 'csv', '--axes', 'j211',
+                  '--angles', 'rad')
+    names, data = ex.read_csv(out)
+    col = {n: data[:, i] for i, n in enumerate(names)}
+    np.testing.assert_array_equal(col['y_m'], -s.position_world[:, 1])
+    np.testing.assert_array_equal(col['z_m'], -s.position_world[:, 2])
+    np.testing.assert_array_equal(col['pitch_rad'], -s.rpy[:, 1])
+    assert '# axes: SAE J211' in out.read_text()[:3000]
+
+
+def test_madymo_include_parses_with_right_tables(bags, tmp_path):
+    _, rec = bags
+    s = ex.read_results(rec)
+    out = _export(tmp_path, rec, 'motion.xml', '--format', 'madymo', '--rate', '1000',
+                  '--with-angles', '--id-start', '101')
+    root = ET.parse(out).getroot()
+    assert root.tag == 'MADYMO_INCLUDE' and root.get('RELEASE', '').startswith('R20')
+    text = out.read_text()
+    assert 'mtd_3d.dtd' in text and 'conjugate' in text
+    funcs = root.findall('FUNCTION.XY')
+    names = [f.get('NAME') for f in funcs]
+    assert names == ['CG_D1_X', 'CG_D2_Y', 'CG_D3_Z', 'CG_EP0', 'CG_EP1', 'CG_EP2', 'CG_EP3',
+                     'CG_ROLL', 'CG_PITCH', 'CG_YAW']
+    assert [int(f.get('ID')) for f in funcs] == list(range(101, 111))
+    idx = ex.decimation_indices(s.t, rate_hz=1000.0)
+    assert len(idx) == 1001 and idx[-1] == len(s.t) - 1
+    tables = ex.read_madymo(out)
+    ep = s.paper_euler_parameters
+    expected = {'CG_D1_X': s.position_world[:, 0], 'CG_D2_Y': s.position_world[:, 1],
+                'CG_D3_Z': s.position_world[:, 2], 'CG_EP0': ep[:, 0], 'CG_EP1': ep[:, 1],
+                'CG_EP2': ep[:, 2], 'CG_EP3': ep[:, 3], 'CG_ROLL': np.unwrap(s.rpy[:, 0]),
+                'CG_PITCH': s.rpy[:, 1], 'CG_YAW': s.rpy[:, 2]}
+    for f in funcs:
+        assert f.find('TABLE').get('TYPE') == 'XY_PAIR'
+        assert f.find('TABLE').text.lstrip().startswith('| XI YI |')
+    for name, values in expected.items():
+        _, table = tables[name]
+        assert table.shape == (1001, 2), name
+        np.testing.assert_array_equal(table[:, 0], s.t[idx])
+        np.testing.assert_array_equal(table[:, 1], values[idx])
+    eps = np.column_stack([tables[f'CG_EP{i}'][1][:, 1] for i in range(4)])
+    np.testing.assert_allclose(np.linalg.norm(eps, axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(eps[0], PAPER_Q0, atol=1e-7)
+
+
+def test_madymo_without_decimation_has_every_row(bags, tmp_path):
+    _, rec = bags
+    out = _export(tmp_path, rec, 'all.xml', '--format', 'madymo')
+    tables = ex.read_madymo(out)
+    assert sorted(tables) == sorted(['CG_D1_X', 'CG_D2_Y', 'CG_D3_Z', 'CG_EP0', 'CG_EP1',
+                                     'CG_EP2', 'CG_EP3'])
+    assert all(t.shape == (10001, 2) for _, t in tables.values())
+    every = _export(tmp_path, rec, 'every.xml', '--format', 'madymo', '--every', '3')
+    assert all(t.shape == (3335, 2) for _, t in ex.read_madymo(every).values())
+
+
+def test_export_errors(bags, tmp_path, capsys):
+    sim, rec = bags
+    out = tmp_path / 'x.csv'
+    assert cli.main(['export', str(sim), '--format', 'csv', '-o', str(out)]) == 2
+    err = capsys.readouterr().err
+    assert 'not a reconstruction output bag' in err and '/rollover/odometry' in err
+    assert str(sim) in err and not out.exists()
+    assert cli.main(['export', str(tmp_path / 'nope'), '--format', 'csv', '-o', str(out)]) == 2
+    assert 'does not exist' in capsys.readouterr().err
+    out.write_text('keep me')
+    assert cli.main(['export', str(rec), '--format', 'csv', '-o', str(out)]) == 2
+    assert 'exists already' in capsys.readouterr().err and out.read_text() == 'keep me'
+    assert cli.main(['export', str(rec), '--format', 'csv', '-o', str(out), '--force']) == 0
+    assert out.read_text().startswith('# rollover_kinematics')
+    assert cli.main(['export', str(rec), '--format', 'csv', '-o', str(out), '--force',
+                     '--every', '0']) == 2
+    assert '--every' in capsys.readouterr().err
+    assert cli.main(['export', str(rec), '--format', 'csv', '-o',
+                     str(tmp_path / 'no' / 'dir.csv')]) == 2
+    assert [p.name for p in tmp_path.iterdir()] == ['x.csv']   # no partial files left

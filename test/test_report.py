@@ -1,0 +1,95 @@
+"""`rollover-kinematics report`: figures and index.html of a short simulated rollover."""
+import re
+
+import numpy as np
+import pytest
+
+from rollover_kinematics import cli
+from rollover_kinematics.io.exporters import read_results
+from rollover_kinematics.io.params import default_config_path
+
+pytest.importorskip('matplotlib')
+
+FIGURES = ('euler_parameters.png', 'cg_displacement.png', 'euler_angles.png', 'velocity.png',
+           'cg_acceleration.png', 'angular_rate.png', 'gravity_removal.png',
+           'attitude_filmstrip.png')
+PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
+
+
+@pytest.fixture(scope='module')
+def bags(tmp_path_factory):
+    root = tmp_path_factory.mktemp('report')
+    sim, rec = root / 'sim', root / 'rec'
+    cli.simulate_bag(sim, 10000.0, 1.5, 'none', 0)
+    cli.reconstruct_bag(sim, rec, default_config_path('j2114_dolly.yaml'), '/imu/data_raw',
+                        quiet=True)
+    return sim, rec
+
+
+def _check_png(path):
+    import matplotlib.image as mpimg
+    assert path.read_bytes()[:8] == PNG_MAGIC, path
+    img = mpimg.imread(path)[..., :3]
+    assert img.shape[0] > 300 and img.shape[1] > 500, path
+    assert img.std() > 0.05, path                          # not a blank canvas
+    not_white = np.any(img < 0.95, axis=-1).mean()
+    assert 0.01 < not_white < 0.9, (path, not_white)       # drawn lines/faces, not a fill
+    return img
+
+
+def test_report_with_truth(bags, tmp_path):
+    from rollover_kinematics.core.pipeline import Kinematics
+    from rollover_kinematics.summary import motion_summary
+
+    sim, rec = bags
+    out = tmp_path / 'report'
+    assert cli.main(['report', str(rec), '-o', str(out), '--truth', str(sim)]) == 0
+    pngs = sorted(p.name for p in out.glob('*.png'))
+    assert sorted((*FIGURES, 'truth_errors.png')) == pngs
+    for name in pngs:
+        _check_png(out / name)
+    # the filmstrip draws the red roof
+    film = _check_png(out / 'attitude_filmstrip.png')
+    red = (film[..., 0] > 0.7) & (film[..., 1] < 0.3) & (film[..., 2] < 0.3)
+    assert red.mean() > 0.002
+    html = (out / 'index.html').read_text()
+    for name in pngs:
+        assert f'src="{name}"' in html and f'href="{name}"' in html
+    s = read_results(rec)
+    motion = motion_summary(Kinematics(s.stamps_ns, s.q_world_base, s.rpy, s.position_world,
+                                       s.velocity_world, s.velocity_base, s.accel_world,
+                                       s.accel_base, s.gyro_base))
+    assert f'{motion.peak_roll_rate_deg_s:.1f} deg/s' in html
+    assert f'{motion.rolls:.2f}' in html
+    assert f'{motion.max_displacement_m:.3f} m' in html
+    assert '0.9799247, -0.1993679' in html                    # initial Euler parameters
+    assert 'data quality' in html and 'id="quality"' in html  # the DiagnosticArray's statuses
+    assert re.search(r'max error, whole record</th><td class="num">[0-9.e-]+ deg', html)
+    assert not list(tmp_path.glob('.report.*'))               # no temporary directory left
+
+
+def test_report_without_truth_and_overwrite(bags, tmp_path, capsys):
+    sim, rec = bags
+    out = tmp_path / 'r'
+    assert cli.main(['report', str(rec), '-o', str(out)]) == 0
+    assert not (out / 'truth_errors.png').exists()
+    assert sorted(p.name for p in out.glob('*.png')) == sorted(FIGURES)
+    assert 'give --truth' in (out / 'index.html').read_text()
+    assert cli.main(['report', str(rec), '-o', str(out)]) == 2
+    assert 'exists already' in capsys.readouterr().err
+    stamp = (out / 'index.html').stat().st_mtime_ns
+    assert cli.main(['report', str(rec), '-o', str(out), '--force', '--truth', str(sim)]) == 0
+    assert (out / 'truth_errors.png').exists()
+    assert (out / 'index.html').stat().st_mtime_ns >= stamp
+    # errors: not a reconstruction bag, truth bag without truth, a non-report directory
+    assert cli.main(['report', str(sim), '-o', str(tmp_path / 'x')]) == 2
+    assert '/rollover/odometry' in capsys.readouterr().err
+    assert cli.main(['report', str(rec), '-o', str(tmp_path / 'y'), '--truth', str(rec)]) == 2
+    assert 'no /truth/odometry' in capsys.readouterr().err
+    other = tmp_path / 'other'
+    other.mkdir()
+    (other / 'keep.txt').write_text('x')
+    assert cli.main(['report', str(rec), '-o', str(other), '--force']) == 2
+    assert 'not a report directory' in capsys.readouterr().err
+    assert (other / 'keep.txt').exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['other', 'r']

@@ -31,6 +31,11 @@ setup(
     entry_points={
         'console_scripts': [
             f'rollover-kinematics = {PACKAGE}.cli:main',
+            f'bag_player = {PACKAGE}.nodes.bag_player:main',
+            f'imu_conditioner = {PACKAGE}.nodes.imu_conditioner:main',
+            f'kinematics_integrator = {PACKAGE}.nodes.kinematics_integrator:main',
+            f'imu_pipeline = {PACKAGE}.nodes.composed:main',
+            f'bag_recorder = {PACKAGE}.nodes.bag_recorder:main',
         ],
     },
 )

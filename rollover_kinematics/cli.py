@@ -267,6 +267,8 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument('--quiet', action='store_true', help='no progress bar')
     demo.set_defaults(func=cmd_demo)
 
+    from rollover_kinematics.run import add_run_parser
+    add_run_parser(sub)
 
     from rollover_kinematics.post import add_export_parser, add_report_parser
     add_export_parser(sub)

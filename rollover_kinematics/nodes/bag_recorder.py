@@ -1,0 +1,176 @@
+"""bag_recorder: writes topics (raw CDR, in batches) to a rosbag2 MCAP directory.
+
+Default topics: the five outputs /rollover/{imu_filtered,odometry,accel,accel_body,euler}.
+Log time = receive time. The bag is written under a partial name and renamed into place
+when it is complete: at the end of the stream (every recorded topic's end-of-stream
+count received) and on SIGINT/SIGTERM (with what was received).
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+import time
+
+import numpy as np
+from rclpy.node import Node
+
+from rollover_kinematics.io import cdr, outputs
+from rollover_kinematics.nodes.common import (
+    NodeError, Param, StreamNodeMixin, StreamStats, data_qos, header_stamps, run_main)
+
+NAME = 'bag_recorder'
+WRITE_PERIOD_S = 0.02
+
+DEFAULT_TOPICS = [outputs.IMU_FILTERED_TOPIC, outputs.ODOMETRY_TOPIC, outputs.ACCEL_TOPIC,
+                  outputs.ACCEL_BODY_TOPIC, outputs.EULER_TOPIC]
+KNOWN_TYPES = {
+    outputs.IMU_RAW_TOPIC: cdr.IMU, outputs.IMU_FILTERED_TOPIC: cdr.IMU,
+    outputs.ODOMETRY_TOPIC: cdr.ODOMETRY, outputs.ACCEL_TOPIC: cdr.ACCEL_STAMPED,
+    outputs.ACCEL_BODY_TOPIC: cdr.ACCEL_STAMPED, outputs.EULER_TOPIC: cdr.VECTOR3_STAMPED,
+    '/rollover/initial_orientation': cdr.QUATERNION_STAMPED,
+}
+
+PARAMS = [
+    Param('output', '', 'output bag directory (required)'),
+    Param('topics', DEFAULT_TOPICS, "topics to record: 'NAME' for the package's topics, or "
+                                    "'NAME:pkg/msg/Type'", 'string_array'),
+    Param('overwrite', False, 'replace an existing bag'),
+    Param('chunk_size', 2 ** 21, 'MCAP chunk size, bytes'),
+    Param('gap_limit_s', 0.0, 'report stamp steps longer than this as gaps (0 = 1.5 x the '
+                              'median step)'),
+]
+
+
+def message_class(msgtype: str):
+    pkg, kind, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+
+
+class BagRecorder(StreamNodeMixin, Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__(NAME, **kwargs)
+        self._stream_init(PARAMS)
+        from rollover_kinematics.io.mcap_writer import Rosbag2McapWriter
+
+        v = self.values
+        if not v['output']:
+            raise NodeError("parameter 'output' is required (-p output:=DIR)")
+        specs = []
+        for item in v['topics'] or DEFAULT_TOPICS:
+            topic, _, msgtype = item.partition(':')
+            msgtype = msgtype or KNOWN_TYPES.get(topic)
+            if not msgtype:
+                raise NodeError(f"topic {topic!r}: unknown type, give it as '{topic}:pkg/msg/Type'")
+            try:
+                cls = message_class(msgtype)
+            except (ImportError, AttributeError, ValueError):
+                raise NodeError(f'topic {topic!r}: cannot import message type {msgtype!r}') from None
+            specs.append((topic, msgtype, cls))
+        gap = self.number('gap_limit_s', 0.0)
+        self.writer = Rosbag2McapWriter(v['output'], overwrite=bool(v['overwrite']),
+                                        chunk_size=int(self.number('chunk_size', 1024)))
+        self.writer.open()
+        self.closed_path = None
+        try:
+            self._setup(specs, gap)
+        except BaseException:
+            self.writer.abort()
+            raise
+
+    def _setup(self, specs, gap: float) -> None:
+        v = self.values
+        self.subs, self.buffers, self.stats = [], {}, {}
+        self._tracing = self.trace.path is not None
+        for topic, msgtype, cls in specs:
+            buf: list = [[], []]
+            sub = self.create_subscription(cls, topic, self._callback(buf), data_qos(), raw=True)
+            name = sub.topic_name
+            self.writer.add_topic(name, msgtype)
+            self.subs.append(sub)
+            self.buffers[name] = buf
+            self.stats[name] = StreamStats(name, gap_limit_s=gap)
+            self.taken[name] = 0
+        self.last_log = {name: 0 for name in self.buffers}
+        self.ended = False
+        self.timer = self.create_timer(WRITE_PERIOD_S, self._tick)
+        self.get_logger().info(f'recording {", ".join(self.buffers)} -> {v["output"]}')
+
+    @staticmethod
+    def _callback(buf):
+        data, times = buf
+
+        def on_msg(msg: bytes) -> None:
+            data.append(msg)
+            times.append(time.time_ns())
+        return on_msg
+
+    def _write(self) -> None:
+        for name, buf in self.buffers.items():
+            data, times = buf
+            n = len(data)
+            if n == 0:
+                continue
+            msgs, log = data[:n], np.asarray(times[:n], np.int64)
+            del data[:n]
+            del times[:n]
+            log = np.maximum.accumulate(np.maximum(log, self.last_log[name]))
+            self.last_log[name] = int(log[-1])
+            self.writer.write_batch(name, log, msgs)
+            stamps = header_stamps(msgs)
+            gaps, bad = self.stats[name].update(stamps)
+            if bad:
+                self.get_logger().warning(f'{name}: {bad} messages out of order')
+            if self._tracing:
+                self.trace.add(f'received:{name}', stamps, log)
+            self.taken[name] += n
+        self.report_progress()
+
+    def _tick(self) -> None:
+        self._write()
+        if self.ended:
+            return
+        state = self.end_state()
+        if state == 'running':
+            return
+        losses = self.input_losses()
+        if losses:
+            self.problem(f'lost messages: {losses} (expected {self.eos_expected}, '
+                         f'received {self.taken})')
+            self.exit_code = 1
+        self._close_bag()
+        self.get_logger().info(f'end of stream ({state}): {self._summary()}')
+        self.ended = True
+        if self.exit_at_end:
+            self.done = True
+            self.timer.cancel()
+
+    def _close_bag(self) -> None:
+        if self.writer.file is None:
+            return
+        self._write()
+        self.closed_path = self.writer.close()
+
+    def _summary(self) -> str:
+        parts = []
+        for name, stats in self.stats.items():
+            expected = self.eos_expected.get(name)
+            parts.append(stats.text() + (f' of {expected}' if expected is not None else ''))
+        lost = sum(max(0, v) for v in self.input_losses().values())
+        return f'received {", ".join(parts)}; lost {lost}; cpu {self.cpu_s():.2f} s'
+
+    def close(self) -> None:
+        try:
+            self._close_bag()
+        finally:
+            where = self.closed_path or '(not written)'
+            self.say(f'summary: {self._summary()}; bag {where}'
+                                   + (f'; problems: {self.problems}' if self.problems else ''))
+            super().close()
+
+
+def main(argv=None) -> int:
+    return run_main(NAME, __doc__.strip(), PARAMS, lambda: [BagRecorder()], argv)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,258 @@
+"""imu_conditioner: /imu/data_raw -> /rollover/imu_filtered (core `Conditioner`).
+
+Collects the bias window, estimates the offsets (gravity-aware, as `reconstruct` does),
+then streams the offset-corrected, SAE J211 filtered samples. `filter_mode: zero_phase`
+equals the offline phaseless filter (output delayed by the filter look-ahead; the end of
+stream is flushed exactly); `causal` has no look-ahead (live use, lags the signal).
+Publishes the initial attitude q_world_base0 on /rollover/initial_orientation
+(transient-local geometry_msgs/QuaternionStamped, stamp = the first sample's stamp).
+Raw CDR in, decoded and filtered in numpy batches, raw CDR out.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+from rclpy.node import Node
+
+from rollover_kinematics.core.pipeline import (FILTER_MODES, Conditioner, ImuSamples,
+                                               nominal_rate_hz, stamps_to_seconds)
+from rollover_kinematics.io import cdr, outputs
+from rollover_kinematics.nodes.common import (
+    INITIAL_ORIENTATION_TOPIC, TICK_PERIOD_S, NodeError, Param, StreamNodeMixin, StreamStats,
+    data_qos, latched_qos, publish_rows, raw_publish_fn, reconstruction_param_specs, run_main)
+
+NAME = 'imu_conditioner'
+
+PARAMS = reconstruction_param_specs() + [
+    Param('imu_topic', outputs.IMU_RAW_TOPIC, 'input sensor_msgs/Imu topic (or remap it)'),
+    Param('filter_mode', 'zero_phase', "'zero_phase' (equals the offline filter, delayed by "
+                                       "its look-ahead) or 'causal' (no look-ahead, lags)"),
+    Param('filter_lag_s', 0.0, 'zero-phase look-ahead in s (0 = automatic, to 1e-9 of the '
+                               'signal range)'),
+    Param('publish_rate_hz', 0.0, 'publish every k-th sample on /rollover/imu_filtered '
+                                  '(0 = every sample; keep 0 when a separate integrator '
+                                  'consumes the topic)'),
+    Param('batch_size', 1000, 'process at the latest when this many samples are waiting'),
+    Param('max_in_flight', 8000, 'stop taking input while more than half this many output '
+                                 'samples are not yet taken downstream'),
+    Param('gap_limit_s', 0.0, 'report stamp steps longer than this as gaps (0 = 1.5 x the '
+                              'median step)'),
+]
+
+
+def _concat(a: ImuSamples, b: ImuSamples) -> ImuSamples:
+    return ImuSamples(*(np.concatenate([x, y]) for x, y in zip(a, b)))
+
+
+def _empty() -> ImuSamples:
+    return ImuSamples(np.empty(0, np.int64), np.empty((0, 3)), np.empty((0, 3)))
+
+
+class ImuConditioner(StreamNodeMixin, Node):
+    """Thin adapter: raw Imu CDR -> core Conditioner -> Imu CDR (+ direct hand-off)."""
+
+    def __init__(self, handoff=None, **kwargs) -> None:
+        super().__init__(NAME, **kwargs)
+        self._stream_init(PARAMS)
+        from geometry_msgs.msg import QuaternionStamped
+        from sensor_msgs.msg import Imu
+
+        v = self.values
+        self.params = self.reconstruction_params()
+        self.filter_mode = v['filter_mode']
+        if self.filter_mode not in FILTER_MODES:
+            raise NodeError(f"parameter 'filter_mode' must be one of {', '.join(FILTER_MODES)}, "
+                            f'got {self.filter_mode!r}')
+        self.lag_s = self.number('filter_lag_s', 0.0)
+        self.publish_rate_hz = self.number('publish_rate_hz', 0.0)
+        self.batch_size = int(self.number('batch_size', 1))
+        self.max_in_flight = int(self.number('max_in_flight', 2))
+        self.gap_limit_s = self.number('gap_limit_s', 0.0)
+        self.handoff = handoff
+        self.sub = self.create_subscription(Imu, v['imu_topic'], self._on_msg, data_qos(),
+                                            raw=True)
+        self.in_name = self.sub.topic_name
+        self.taken[self.in_name] = 0
+        self.pub = self.create_publisher(Imu, outputs.IMU_FILTERED_TOPIC, data_qos())
+        self.out_name = self.pub.topic_name
+        self.publish = raw_publish_fn(self.pub)
+        self.q0_pub = self.create_publisher(QuaternionStamped, INITIAL_ORIENTATION_TOPIC,
+                                            latched_qos())
+        self.q0_name = self.q0_pub.topic_name
+        self.sent[self.out_name] = 0
+        self._rx: list[bytes] = []
+        self._rx_t: list[int] = []
+        self._tracing = self.trace.path is not None
+        self.streams = 0
+        self._new_stream()
+        self.timer = self.create_timer(TICK_PERIOD_S, self._tick)
+        self.get_logger().info(f'{self.in_name} -> {self.out_name}, {self.filter_mode}')
+
+    def _new_stream(self) -> None:
+        self.core: Conditioner | None = None
+        self.head: ImuSamples | None = None
+        self.q0_sent = False
+        self.origin_ns: int | None = None
+        self.decimate = 1
+        self.n_out = 0
+        self.rx_stats = StreamStats('received', gap_limit_s=self.gap_limit_s)
+        self.tx_stats = StreamStats('sent')
+
+    # ------------------------------------------------------------------ input
+    def _on_msg(self, data: bytes) -> None:
+        self._rx.append(data)
+        if self._tracing:
+            self._rx_t.append(time.time_ns())
+        if len(self._rx) >= self.batch_size:
+            self._process()
+
+    def blocked(self) -> bool:
+        if self.max_in_flight_of([self.out_name]) > self.max_in_flight // 2:
+            return True
+        return self.handoff is not None and self.handoff.blocked()
+
+    def _tick(self) -> None:
+        if self._rx:
+            self._process()
+        self.report_progress()
+        state = self.end_state()
+        if state != 'running' and not self._rx:
+            self._finish(state)
+
+    def _process(self, force: bool = False) -> None:
+        if not self._rx or (not force and self.blocked()):
+            return
+        msgs, self._rx = self._rx, []
+        if self._tracing:
+            rx_t, self._rx_t = self._rx_t, []
+        arr = cdr.decode_imu(msgs)
+        if self._tracing:
+            self.trace.add('received', arr.stamps_ns, np.asarray(rx_t, np.int64))
+        gaps, bad = self.rx_stats.update(arr.stamps_ns)
+        if bad:
+            self.get_logger().warning(f'{self.in_name}: {bad} samples out of order')
+        if gaps:
+            self.get_logger().warning(f'{self.in_name}: {gaps} gaps in the stamps')
+        samples = ImuSamples(arr.stamps_ns, arr.angular_velocity, arr.linear_acceleration)
+        self._emit(self._push(samples))
+        self.taken[self.in_name] += len(msgs)
+        self.report_progress()
+
+    def _make_core(self, head: ImuSamples) -> None:
+        rate = nominal_rate_hz(head.stamps_ns)
+        lag = int(round(self.lag_s * rate)) if self.lag_s > 0 else None
+        self.core = Conditioner(self.params, rate, self.filter_mode, lag)
+        if self.publish_rate_hz > 0:
+            self.decimate = max(1, int(round(rate / self.publish_rate_hz)))
+        self.get_logger().info(f'sample rate {rate:.1f} Hz, look-ahead {self.core.lag_samples} '
+                               f'samples, publishing every {self.decimate}. sample')
+
+    def _push(self, samples: ImuSamples) -> ImuSamples:
+        if self.origin_ns is None and len(samples.stamps_ns):
+            self.origin_ns = int(samples.stamps_ns[0])
+        if self.core is None:
+            self.head = samples if self.head is None else _concat(self.head, samples)
+            t_s = stamps_to_seconds(self.head.stamps_ns, self.head.stamps_ns[0])
+            if t_s[-1] <= self.params.bias_window_s[1]:
+                return _empty()
+            head, self.head = self.head, None
+            self._make_core(head)
+            samples = head
+        out = self.core.push(samples)
+        self._send_q0()
+        return out
+
+    def _send_q0(self) -> None:
+        if self.q0_sent or self.core is None or self.core.offsets is None:
+            return
+        q0 = np.asarray(self.core.offsets.q_world_base0, float)
+        origin = int(self.origin_ns)   # the first sample's stamp: the integrator's t = 0
+        block = cdr.encode_quaternion_stamped(np.array([origin]), outputs.WORLD_FRAME,
+                                              quaternion=outputs.xyzw(q0)[None, :])
+        self.q0_pub.publish(block.message(0))
+        if self.handoff is not None:
+            self.handoff.accept_initial(q0, origin)
+        self.q0_sent = True
+        self.get_logger().info(f'offsets estimated; initial q_world_base {np.round(q0, 7)}')
+
+    def _emit(self, out: ImuSamples) -> None:
+        n = len(out.stamps_ns)
+        if n == 0:
+            return
+        if self.handoff is not None:
+            self.handoff.accept(out)
+        index = self.n_out + np.arange(n)
+        self.n_out += n
+        if self.decimate > 1:
+            sel = index % self.decimate == 0
+            out = ImuSamples(out.stamps_ns[sel], out.gyro[sel], out.accel[sel])
+        if len(out.stamps_ns) == 0:
+            return
+        block = outputs.imu_topic(outputs.IMU_FILTERED_TOPIC, out).payloads
+        times: list[int] | None = [] if self._tracing else None
+        self.sent[self.out_name] += publish_rows(self.publish, block.rows, times)
+        self.tx_stats.update(out.stamps_ns)
+        if times is not None:
+            self.trace.add('published', out.stamps_ns, np.asarray(times, np.int64))
+
+    # ------------------------------------------------------------------ end of stream
+    def _finish(self, state: str) -> None:
+        self._process(force=True)
+        problem = False
+        try:
+            if self.core is None and self.head is not None and len(self.head.stamps_ns) >= 2:
+                head, self.head = self.head, None
+                self._make_core(head)
+                self.core.push(head)
+            if self.core is not None:
+                out = self.core.finish()
+                self._send_q0()
+                self._emit(out)
+        except ValueError as error:
+            self.problem(f'end of stream: cannot condition the stream: {error}')
+            problem = True
+        losses = self.input_losses()
+        if losses:
+            self.problem(f'lost input samples: {losses} (expected {self.eos_expected}, '
+                         f'received {self.taken})')
+            problem = True
+        counts = {self.out_name: self.sent[self.out_name], self.q0_name: int(self.q0_sent)}
+        self.publish_eos(counts, problem)
+        if self.handoff is not None:
+            self.handoff.end(problem)          # the integrator finishes right away
+        self.wait_acked([self.pub, self.q0_pub], self.end_timeout_s)
+        if self.exit_at_end:
+            self.wait_acked([self._eos_pub], 2.0)   # readers of exited nodes never ack
+        self.report_progress(force=True)
+        self.get_logger().info(f'end of stream ({state}): {self._summary()}')
+        if problem:
+            self.exit_code = 1
+        self.streams += 1
+        if self.exit_at_end:
+            self.done = True
+            self.timer.cancel()
+        else:
+            self.reset_stream()
+            self._new_stream()
+
+    def _summary(self) -> str:
+        expected = self.eos_expected.get(self.in_name)
+        exp = f' of {expected}' if expected is not None else ''
+        return (f'{self.rx_stats.text()}{exp} on {self.in_name}, {self.tx_stats.text()} on '
+                f'{self.out_name}, lost {sum(self.input_losses().values())}, '
+                f'cpu {self.cpu_s():.2f} s')
+
+    def close(self) -> None:
+        self.say(f'summary: {self._summary()}'
+                               + (f'; problems: {self.problems}' if self.problems else ''))
+        super().close()
+
+
+def main(argv=None) -> int:
+    return run_main(NAME, __doc__.strip(), PARAMS, lambda: [ImuConditioner()], argv)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

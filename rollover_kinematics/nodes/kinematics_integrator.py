@@ -1,0 +1,269 @@
+"""kinematics_integrator: /rollover/imu_filtered -> /rollover/{odometry,accel,accel_body,euler}.
+
+The core `KinematicsIntegrator` (attitude by RK4 or exp, gravity removal, velocity and
+displacement) from the initial attitude on /rollover/initial_orientation (its stamp is
+the time origin), outputs encoded by io/outputs.kinematics_topics exactly as
+`reconstruct` writes them. Every sample is integrated; `publish_rate_hz` publishes every
+k-th result (0 = every sample). One sample is held back so that the angular acceleration
+(central differences) equals the offline one at batch boundaries too.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+from rclpy.node import Node
+
+from rollover_kinematics.core.pipeline import (ImuSamples, Kinematics, KinematicsIntegrator,
+                                               nominal_rate_hz)
+from rollover_kinematics.io import cdr, outputs
+from rollover_kinematics.nodes.common import (
+    INITIAL_ORIENTATION_TOPIC, TICK_PERIOD_S, Param, StreamNodeMixin, StreamStats, data_qos,
+    latched_qos, publish_rows, raw_publish_fn, reconstruction_param_specs, run_main)
+
+NAME = 'kinematics_integrator'
+
+OUTPUT_TOPICS = (outputs.ODOMETRY_TOPIC, outputs.ACCEL_TOPIC, outputs.ACCEL_BODY_TOPIC,
+                 outputs.EULER_TOPIC)
+
+PARAMS = reconstruction_param_specs() + [
+    Param('publish_rate_hz', 0.0, 'publish every k-th result, k = sample rate / this '
+                                  '(0 = every sample, as when recording); CLI --publish-rate'),
+    Param('batch_size', 1000, 'process at the latest when this many samples are waiting'),
+    Param('max_in_flight', 8000, 'stop taking input while more than half this many output '
+                                 'samples are not yet taken downstream'),
+    Param('gap_limit_s', 0.0, 'report stamp steps longer than this as gaps (0 = 1.5 x the '
+                              'median step)'),
+]
+
+
+def _cat(a, b):
+    return type(a)(*(np.concatenate([x, y]) for x, y in zip(a, b)))
+
+
+def _take(a, start, stop=None):
+    return type(a)(*(x[start:stop] for x in a))
+
+
+class KinematicsIntegratorNode(StreamNodeMixin, Node):
+    """Thin adapter: conditioned Imu CDR (or direct hand-off) -> core -> output CDR."""
+
+    def __init__(self, direct: bool = False, **kwargs) -> None:
+        super().__init__(NAME, **kwargs)
+        self._stream_init(PARAMS)
+        from geometry_msgs.msg import AccelStamped, QuaternionStamped, Vector3Stamped
+        from nav_msgs.msg import Odometry
+        from sensor_msgs.msg import Imu
+
+        self.params = self.reconstruction_params()
+        self.publish_rate_hz = self.number('publish_rate_hz', 0.0)
+        self.batch_size = int(self.number('batch_size', 1))
+        self.max_in_flight = int(self.number('max_in_flight', 2))
+        self.gap_limit_s = self.number('gap_limit_s', 0.0)
+        self.direct = direct
+        types = (Odometry, AccelStamped, AccelStamped, Vector3Stamped)
+        self.pubs = [self.create_publisher(t, name, data_qos())
+                     for t, name in zip(types, OUTPUT_TOPICS)]
+        self.out_names = [p.topic_name for p in self.pubs]
+        self.fns = [raw_publish_fn(p) for p in self.pubs]
+        for name in self.out_names:
+            self.sent[name] = 0
+        self.in_name = 'direct hand-off'
+        if not direct:
+            self.sub = self.create_subscription(Imu, outputs.IMU_FILTERED_TOPIC, self._on_msg,
+                                                data_qos(), raw=True)
+            self.in_name = self.sub.topic_name
+            self.taken[self.in_name] = 0
+            self.q0_sub = self.create_subscription(QuaternionStamped, INITIAL_ORIENTATION_TOPIC,
+                                                   self._on_q0, latched_qos())
+        self._rx: list[bytes] = []
+        self._rx_t: list[int] = []
+        self._tracing = self.trace.path is not None
+        self.ended = False        # direct mode: the conditioner said end of stream
+        self.end_problem = False
+        self._new_stream()
+        self.timer = self.create_timer(TICK_PERIOD_S, self._tick)
+        self.get_logger().info(f'{"direct hand-off" if direct else self.in_name} -> '
+                               f'{", ".join(self.out_names)}')
+
+    def _new_stream(self) -> None:
+        self.q0: np.ndarray | None = None
+        self.origin_ns: int | None = None
+        self.core: KinematicsIntegrator | None = None
+        self.waiting: list[ImuSamples] = []    # conditioned samples before q0 arrived
+        self.prev = None    # (cond, kin) of the last emitted sample (gradient context)
+        self.held = None    # (cond, kin) of the sample held back
+        self.decimate = 0   # 0: not known yet
+        self.n_out = 0
+        self.rx_stats = StreamStats('received', gap_limit_s=self.gap_limit_s)
+        self.tx_stats = StreamStats('sent')
+        self.ended = False
+        self.end_problem = False
+
+    # ------------------------------------------------------------------ input
+    def _on_q0(self, msg) -> None:
+        q = msg.quaternion
+        self.accept_initial(np.array([q.w, q.x, q.y, q.z]),
+                            msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+
+    def accept_initial(self, q_world_base0: np.ndarray, origin_ns: int) -> None:
+        if self.q0 is not None:
+            if int(origin_ns) != self.origin_ns:
+                self.get_logger().warning('a second initial orientation with another origin: '
+                                          'ignored (restart the integrator for a new stream)')
+            return
+        self.q0 = np.asarray(q_world_base0, float)
+        self.origin_ns = int(origin_ns)
+        self.core = KinematicsIntegrator(self.params, self.q0, self.origin_ns)
+        waiting, self.waiting = self.waiting, []
+        for chunk in waiting:
+            self._integrate(chunk)
+
+    def _on_msg(self, data: bytes) -> None:
+        self._rx.append(data)
+        if self._tracing:
+            self._rx_t.append(time.time_ns())
+        if len(self._rx) >= self.batch_size:
+            self._process()
+
+    def blocked(self) -> bool:
+        return self.max_in_flight_of(self.out_names) > self.max_in_flight // 2
+
+    def _tick(self) -> None:
+        if self._rx:
+            self._process()
+        self.report_progress()
+        if not self.direct:
+            state = self.end_state()
+            if state != 'running' and not self._rx:
+                self._finish(state)
+
+    def _process(self, force: bool = False) -> None:
+        if not self._rx or (not force and self.blocked()):
+            return
+        msgs, self._rx = self._rx, []
+        arr = cdr.decode_imu(msgs)
+        if self._tracing:
+            rx_t, self._rx_t = self._rx_t, []
+            self.trace.add('received', arr.stamps_ns, np.asarray(rx_t, np.int64))
+        self.accept(ImuSamples(arr.stamps_ns, arr.angular_velocity, arr.linear_acceleration))
+        self.taken[self.in_name] += len(msgs)
+        self.report_progress()
+
+    def accept(self, conditioned: ImuSamples) -> None:
+        """Conditioned samples (from the topic or handed over directly)."""
+        if len(conditioned.stamps_ns) == 0:
+            return
+        gaps, bad = self.rx_stats.update(conditioned.stamps_ns)
+        if bad:
+            self.get_logger().warning(f'{self.in_name}: {bad} samples out of order')
+        if gaps:
+            self.get_logger().warning(f'{self.in_name}: {gaps} gaps in the stamps')
+        if self.core is None:
+            self.waiting.append(conditioned)
+            return
+        self._integrate(conditioned)
+
+    def end(self, problem: bool = False) -> None:
+        """Direct hand-off: the conditioner has finished the stream."""
+        self.ended = True
+        self.end_problem = problem
+        self._finish('complete')
+
+    # ------------------------------------------------------------------ core
+    def _integrate(self, conditioned: ImuSamples, final: bool = False) -> None:
+        if self.decimate == 0:
+            k = 1
+            if self.publish_rate_hz > 0 and len(conditioned.stamps_ns) >= 2:
+                k = max(1, int(round(nominal_rate_hz(conditioned.stamps_ns)
+                                     / self.publish_rate_hz)))
+            self.decimate = k
+        if len(conditioned.stamps_ns):
+            kin = self.core.push(conditioned)
+            new = (conditioned, kin)
+        else:
+            new = None
+        parts = [p for p in (self.prev, self.held, new) if p is not None]
+        if not parts:
+            return
+        cond = parts[0][0]
+        kin = parts[0][1]
+        for c, k in parts[1:]:
+            cond, kin = _cat(cond, c), _cat(kin, k)
+        start = 0 if self.prev is None else 1
+        stop = len(kin.stamps_ns) if final else len(kin.stamps_ns) - 1
+        if stop > start:
+            topics = outputs.kinematics_topics(cond, kin)[1:]   # [0] is imu_filtered
+            self._publish(topics, start, stop)
+            self.prev = (_take(cond, stop - 1, stop), _take(kin, stop - 1, stop))
+        self.held = (_take(cond, stop), _take(kin, stop)) if stop < len(kin.stamps_ns) else None
+
+    def _publish(self, topics, start: int, stop: int) -> None:
+        index = self.n_out + np.arange(stop - start)
+        self.n_out += stop - start
+        sel = slice(start, stop)
+        if self.decimate > 1:
+            sel = start + np.flatnonzero(index % self.decimate == 0)
+            if sel.size == 0:
+                return
+        stamps = topics[0].log_time_ns[sel]
+        odom_times: list[int] | None = [] if self._tracing else None
+        for k, (fn, name, item) in enumerate(zip(self.fns, self.out_names, topics)):
+            rows = np.ascontiguousarray(item.payloads.rows[sel])
+            # trace the first topic (odometry) only
+            self.sent[name] += publish_rows(fn, rows, odom_times if k == 0 else None)
+        self.tx_stats.update(stamps)
+        if odom_times is not None:
+            self.trace.add('published', stamps, np.asarray(odom_times, np.int64))
+
+    # ------------------------------------------------------------------ end of stream
+    def _finish(self, state: str) -> None:
+        self._process(force=True)
+        problem = self.end_problem
+        if self.core is None and self.waiting:
+            self.problem('end of stream without an initial orientation: '
+                         f'{sum(len(w.stamps_ns) for w in self.waiting)} samples not integrated')
+            problem = True
+        elif self.core is not None:
+            self._integrate(ImuSamples(np.empty(0, np.int64), np.empty((0, 3)),
+                                       np.empty((0, 3))), final=True)
+        losses = self.input_losses()
+        if losses:
+            self.problem(f'lost input samples: {losses} (expected {self.eos_expected}, '
+                         f'received {self.taken})')
+            problem = True
+        self.publish_eos({n: self.sent[n] for n in self.out_names}, problem)
+        self.wait_acked(self.pubs, self.end_timeout_s)
+        if self.exit_at_end:
+            self.wait_acked([self._eos_pub], 2.0)   # readers of exited nodes never ack
+        self.report_progress(force=True)
+        self.get_logger().info(f'end of stream ({state}): {self._summary()}')
+        if problem:
+            self.exit_code = 1
+        if self.exit_at_end:
+            self.done = True
+            self.timer.cancel()
+        else:
+            self.reset_stream()
+            self._new_stream()
+
+    def _summary(self) -> str:
+        expected = self.eos_expected.get(self.in_name)
+        exp = f' of {expected}' if expected is not None else ''
+        return (f'{self.rx_stats.text()}{exp} on {self.in_name}, {self.tx_stats.text()} on each '
+                f'of {len(self.out_names)} topics (every {max(self.decimate, 1)}.), lost '
+                f'{sum(self.input_losses().values())}, cpu {self.cpu_s():.2f} s')
+
+    def close(self) -> None:
+        self.say(f'summary: {self._summary()}'
+                               + (f'; problems: {self.problems}' if self.problems else ''))
+        super().close()
+
+
+def main(argv=None) -> int:
+    return run_main(NAME, __doc__.strip(), PARAMS, lambda: [KinematicsIntegratorNode()], argv)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,146 @@
+"""The streaming ROS 2 graph (`rollover-kinematics run`) against the offline `reconstruct`.
+
+Runs the real multi-process graph (player, conditioner, integrator, recorder; or the
+composed conditioner + integrator) on a private ROS_DOMAIN_ID with the loopback-only
+Fast DDS profile. No fixed sleeps: every wait is on a condition with a timeout.
+"""
+from __future__ import annotations
+
+import os
+import py_compile
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+
+from rollover_kinematics.cli import reconstruct_bag, simulate_bag  # noqa: E402
+from rollover_kinematics.io import cdr  # noqa: E402
+from rollover_kinematics.io.bag import list_topics, read_topic_raw  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+PARAMS = REPO / 'config' / 'j2114_dolly.yaml'
+RUN_TIMEOUT_S = 300
+NODE_MODULES = ['bag_player', 'imu_conditioner', 'kinematics_integrator', 'composed',
+                'bag_recorder']
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env['PYTHONPATH'] = os.pathsep.join([str(REPO), env.get('PYTHONPATH', '')])
+    return env
+
+
+def _run(*args: str, timeout: float = RUN_TIMEOUT_S) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, '-m', 'rollover_kinematics', 'run', *args],
+                          cwd=REPO, env=_env(), capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.fixture(scope='module')
+def bags(tmp_path_factory):
+    base = tmp_path_factory.mktemp('stream')
+    sim = base / 'sim'
+    simulate_bag(sim, 10000.0, 1.0, 'none', 0)
+    ref = base / 'ref'
+    reconstruct_bag(sim, ref, PARAMS, '/imu/data_raw', quiet=True)
+    return base, sim, ref
+
+
+def _odometry(bag: Path) -> cdr.OdometryArrays:
+    return cdr.decode_odometry(read_topic_raw(bag, '/rollover/odometry')[1])
+
+
+def _check_equal(out: Path, ref: Path) -> None:
+    a, b = _odometry(ref), _odometry(out)
+    assert len(b.stamps_ns) == len(a.stamps_ns)
+    order = np.argsort(b.stamps_ns, kind='stable')     # log time order = receive order
+    assert np.array_equal(b.stamps_ns[order], a.stamps_ns)
+    assert np.abs(b.position[order] - a.position).max() <= 1e-6
+    dot = np.abs(np.sum(b.orientation[order] * a.orientation, axis=1)).clip(0.0, 1.0)
+    assert (2.0 * np.arccos(dot)).max() <= 1e-6
+    topics = list_topics(out)
+    for topic in ('/rollover/imu_filtered', '/rollover/accel', '/rollover/accel_body',
+                  '/rollover/euler'):
+        assert topics[topic][1] == len(a.stamps_ns), topic
+
+
+@pytest.mark.parametrize('layout', ['separate', 'composed'])
+def test_run_equals_reconstruct(bags, layout):
+    base, sim, ref = bags
+    out = base / f'out_{layout}'
+    proc = _run(str(sim), '-o', str(out), '--params', str(PARAMS), '--layout', layout,
+                '--filter-mode', 'zero_phase', '--quiet')
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert (out / 'metadata.yaml').is_file()
+    assert not list(base.glob(f'out_{layout}.partial-*'))
+    _check_equal(out, ref)
+
+
+@pytest.mark.parametrize('layout', ['separate', 'composed'])
+def test_run_names_the_node_that_died(bags, tmp_path, layout):
+    _, sim, _ = bags
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('imu_conditioner:\n  ros__parameters:\n    filter_mode: bogus\n')
+    out = tmp_path / 'out'
+    proc = _run(str(sim), '-o', str(out), '--params', str(bad), '--layout', layout)
+    assert proc.returncode != 0
+    name = 'imu_conditioner' if layout == 'separate' else 'imu_pipeline'
+    last = proc.stderr.strip().splitlines()[-1]
+    assert f'node {name} exited' in last and 'filter_mode' in last, last
+    assert not out.exists()
+
+
+def test_run_refuses_existing_output_and_bad_params(bags, tmp_path):
+    _, sim, ref = bags
+    proc = _run(str(sim), '-o', str(ref))
+    assert proc.returncode == 2 and 'exists' in proc.stderr
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('/**:\n  ros__parameters:\n    no_such_key: 1\n')
+    proc = _run(str(sim), '-o', str(tmp_path / 'out'), '--params', str(bad))
+    assert proc.returncode == 2 and 'no_such_key' in proc.stderr
+
+
+@pytest.mark.parametrize('module', NODE_MODULES)
+def test_node_help(module):
+    proc = subprocess.run([sys.executable, '-m', f'rollover_kinematics.nodes.{module}',
+                           '--help'], cwd=REPO, env=_env(), capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert 'parameters:' in proc.stdout
+
+
+def test_recorder_closes_a_complete_bag_on_sigint(tmp_path):
+    from rollover_kinematics.run import child_env
+    out = tmp_path / 'rec'
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'rollover_kinematics.nodes.bag_recorder', '--ros-args',
+         '-p', f'output:={out}'], env=child_env(), cwd=REPO, stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        lines = []
+        for line in proc.stdout:
+            lines.append(line)
+            if 'recording' in line or time.monotonic() > deadline:
+                break
+        assert any('recording' in x for x in lines), ''.join(lines)
+        proc.send_signal(signal.SIGINT)
+        rest, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, rest
+    assert (out / 'metadata.yaml').is_file()
+    assert set(list_topics(out)) >= {'/rollover/odometry', '/rollover/imu_filtered'}
+
+
+def test_launch_file_compiles(tmp_path):
+    py_compile.compile(str(REPO / 'launch' / 'rollover.launch.py'),
+                       cfile=str(tmp_path / 'launch.pyc'), doraise=True)

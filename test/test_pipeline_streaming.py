@@ -65,3 +65,31 @@ def test_causal_mode_lags_and_differs_from_offline():
     assert len(streamed[0]) == len(offline.stamps_ns)
     error_deg = np.degrees(quat.angle_between(streamed[1], offline.q_world_base)).max()
     assert 1e-4 < error_deg < 1.0     # the causal filter's phase lag, small but real
+
+
+@pytest.mark.parametrize('sizes', [[1], [2, 5], [1000], [7, 1, 333]])
+def test_kinematics_stream_equals_whole_record_with_lever_arm_and_points(sizes):
+    """One-sample hold: chunked central differences equal the whole record's."""
+    from rollover_kinematics.core.pipeline import KinematicsStream
+    samples = wobbling_samples(seconds=0.4)
+    params = ReconstructionParams(bias_window_s=(0.0, 0.25), imu_position_base=(0.5, -0.2, 0.1),
+                                  point_names=('head',), point_positions_base=(0.3, 0.4, 0.6))
+    whole = reconstruct(samples, params)
+    stream = KinematicsStream(params, whole.offsets.q_world_base0, samples.stamps_ns[0])
+    conditioned = whole.conditioned
+    pieces, i, k = [], 0, 0
+    n = len(conditioned.stamps_ns)
+    while i < n:
+        size = sizes[k % len(sizes)]
+        k += 1
+        pieces.append(stream.push(ImuSamples(*(a[i:i + size] for a in conditioned))))
+        i += size
+    pieces.append(stream.finish())
+    pieces = [p for p in pieces if p is not None]
+    alpha = np.concatenate([p.alpha_base for p in pieces])
+    position = np.concatenate([p.kinematics.position_world for p in pieces])
+    head = np.concatenate([p.points['head'].position_world for p in pieces])
+    np.testing.assert_allclose(alpha, whole.alpha_base, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(position, whole.kinematics.position_world, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(head, whole.points['head'].position_world, rtol=0, atol=1e-9)
+    assert len(alpha) == n

@@ -145,3 +145,62 @@ def test_a_constant_start_is_not_saturation():
     values[:, 5] = 9.0
     values[1000:, 5] = np.linspace(8.9, 0.0, 1000)
     assert inspect_and_repair(stamps, values).report.saturation == ()
+
+
+def stream_through(repair, stamps, values, sizes):
+    pieces, i, k = [], 0, 0
+    while i < len(stamps):
+        size = sizes[k % len(sizes)]
+        k += 1
+        pieces.append(repair.push(stamps[i:i + size], values[i:i + size]))
+        i += size
+    repair.finish()
+    return (np.concatenate([p.stamps_ns for p in pieces]),
+            np.concatenate([p.values for p in pieces]),
+            np.concatenate([p.is_input for p in pieces]))
+
+
+@pytest.mark.parametrize('sizes', [[1], [3, 50], [400]])
+def test_stream_repair_equals_offline_rules(sizes):
+    from rollover_kinematics.core.quality import StreamRepair
+    stamps, values = ramp()
+    values = np.sin(values / 50.0)
+    keep = np.ones(len(stamps), bool)
+    keep[500:670] = False                    # a 17 ms gap
+    keep[1500:1530] = False                  # a 3 ms gap
+    stamps, values = stamps[keep], values[keep].copy()
+    values[900:903, 2] = np.nan              # a short non-finite run
+    values[1100, 5] = np.inf
+    offline = inspect_and_repair(stamps, values)
+    repair = StreamRepair()
+    out_stamps, out_values, out_input = stream_through(repair, stamps, values, sizes)
+    np.testing.assert_array_equal(out_stamps, offline.stamps_ns)
+    np.testing.assert_allclose(out_values, offline.values, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(out_input, offline.is_input)
+    report = repair.report()
+    assert [g.bridged_samples for g in report.gaps] == [g.bridged_samples for g in offline.report.gaps]
+    np.testing.assert_allclose([g.start_s for g in report.gaps],
+                               [g.start_s for g in offline.report.gaps])
+    assert sorted((n.channel, n.count) for n in report.non_finite) == \
+        sorted((n.channel, n.count) for n in offline.report.non_finite)
+    assert repair.problems == []
+
+
+def test_stream_repair_reports_what_offline_rejects():
+    from rollover_kinematics.core.quality import StreamRepair
+    stamps, values = ramp()
+    stamps = stamps.copy()
+    stamps[700] = stamps[699]                              # duplicate: dropped
+    keep = np.r_[0:1000, 1700:2000]                        # 70 ms gap: not bridged
+    repair = StreamRepair()
+    out_stamps, _, out_input = stream_through(repair, stamps[keep], values[keep], [256])
+    assert out_input.sum() == len(keep) - 1          # the duplicate dropped ...
+    assert (~out_input).sum() == 1                   # ... and the missing sample 700 bridged
+    assert any('dropped 1 duplicate' in p for p in repair.problems)
+    assert any('gap of 70.100 ms' in p and 'not bridged' in p for p in repair.problems)
+    values = values.copy()
+    values[-4:, 0] = np.nan
+    repair = StreamRepair()
+    out_stamps, _, _ = stream_through(repair, stamps[:699], values[-699:], [100])
+    assert len(out_stamps) == 695
+    assert any('non-finite values at the end of the stream: dropped' in p for p in repair.problems)

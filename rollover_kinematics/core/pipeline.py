@@ -127,6 +127,77 @@ class KinematicsIntegrator:
             gyro_base=np.asarray(conditioned.gyro, dtype=float))
 
 
+class KinematicsChunk(NamedTuple):
+    """Final results for a run of samples from `KinematicsStream`."""
+
+    conditioned: ImuSamples                  # as conditioned, at the IMU
+    kinematics: Kinematics                   # of the CG
+    alpha_base: np.ndarray                   # rad/s^2 (n, 3), base_link
+    points: dict[str, PointKinematics]
+
+
+class KinematicsStream:
+    """Conditioned samples in, CG and body-point kinematics out, chunk by chunk.
+
+    Angular acceleration is the central difference of the rates (numpy.gradient), so each
+    sample is final one sample later: `push` returns the samples before the newest one and
+    `finish` the last. Over a whole record this equals differentiating the whole record at
+    once, so `reconstruct` and the streaming integrator give the same results. With
+    `imu_position_base` the accelerations are moved to the CG before integration.
+    """
+
+    def __init__(self, params: ReconstructionParams, q_world_base0: np.ndarray,
+                 origin_ns: int) -> None:
+        self.params = params
+        self.origin_ns = int(origin_ns)
+        self.lever_arm = np.asarray(params.imu_position_base, dtype=float)
+        self._integrator = KinematicsIntegrator(params, q_world_base0, origin_ns)
+        self._tail: ImuSamples | None = None   # the last two samples seen (or one)
+        self._first = True
+
+    def push(self, conditioned: ImuSamples) -> KinematicsChunk | None:
+        """Results for all but the newest sample seen so far (None when there are none)."""
+        if len(conditioned.stamps_ns) == 0:
+            return None
+        window = conditioned if self._tail is None else _concat([self._tail, conditioned])
+        if len(window.stamps_ns) < 2:
+            self._tail = window
+            return None
+        alpha = angular_acceleration(stamps_to_seconds(window.stamps_ns, self.origin_ns),
+                                     window.gyro)
+        start = 0 if self._first else 1        # the oldest tail sample was output already
+        self._first = False
+        self._tail = _take(window, -2, None)
+        return self._finalise(_take(window, start, -1), alpha[start:-1])
+
+    def finish(self) -> KinematicsChunk | None:
+        """The newest sample, with a one-sided difference (as numpy.gradient at an end)."""
+        if self._tail is None:
+            return None
+        tail, self._tail = self._tail, None
+        if len(tail.stamps_ns) < 2:          # a single sample in all
+            return self._finalise(tail, np.zeros((1, 3)))
+        alpha = angular_acceleration(stamps_to_seconds(tail.stamps_ns, self.origin_ns), tail.gyro)
+        if self._first:                       # two samples in all: both are still to output
+            self._first = False
+            return self._finalise(tail, alpha)
+        return self._finalise(_take(tail, 1, None), alpha[1:])
+
+    def _finalise(self, conditioned: ImuSamples, alpha: np.ndarray) -> KinematicsChunk:
+        at_cg = conditioned
+        if self.lever_arm.any():
+            at_cg = conditioned._replace(accel=accel_at_cg(conditioned.accel, conditioned.gyro,
+                                                           alpha, self.lever_arm))
+        kinematics = self._integrator.push(at_cg)
+        return KinematicsChunk(conditioned, kinematics, alpha,
+                               kinematics_of_points(kinematics, alpha, self.params))
+
+
+def _take(record, start, stop):
+    """The same NamedTuple with every array field sliced [start:stop]."""
+    return type(record)(*(field[start:stop] for field in record))
+
+
 def _select(record, keep: np.ndarray):
     """The same NamedTuple with every array field reduced to the rows in `keep`."""
     return type(record)(*(field[keep] for field in record))
@@ -141,13 +212,11 @@ def reconstruct(samples: ImuSamples, params: ReconstructionParams,
     full = ImuSamples(repaired.stamps_ns, repaired.values[:, :3], repaired.values[:, 3:])
     rate = 1.0 / repaired.report.nominal_step_s
     conditioned, offsets = condition(full, params, rate)
-    t_s = stamps_to_seconds(conditioned.stamps_ns, conditioned.stamps_ns[0])
-    alpha_base = angular_acceleration(t_s, conditioned.gyro)
-    if any(params.imu_position_base):
-        conditioned = conditioned._replace(accel=accel_at_cg(
-            conditioned.accel, conditioned.gyro, alpha_base, np.array(params.imu_position_base)))
-    integrator = KinematicsIntegrator(params, offsets.q_world_base0, full.stamps_ns[0])
-    kinematics = integrator.push(conditioned)
+    stream = KinematicsStream(params, offsets.q_world_base0, full.stamps_ns[0])
+    chunks = [c for c in (stream.push(conditioned), stream.finish()) if c is not None]
+    conditioned = _concat([c.conditioned for c in chunks])
+    kinematics = Kinematics(*(np.concatenate(f) for f in zip(*(c.kinematics for c in chunks))))
+    alpha_base = np.concatenate([c.alpha_base for c in chunks])
     keep = repaired.is_input
     if not keep.all():
         conditioned, kinematics = _select(conditioned, keep), _select(kinematics, keep)

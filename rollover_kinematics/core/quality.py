@@ -208,3 +208,179 @@ def inspect_and_repair(stamps_ns: np.ndarray, values: np.ndarray, max_gap_s: flo
     report = QualityReport(int(stamps_ns.size), nominal * 1e-9, max_jitter, bridged.gaps,
                            tuple(non_finite), tuple(saturation))
     return Repaired(bridged.stamps_ns, bridged.values, bridged.is_input, report)
+
+
+NOMINAL_STEPS = 100   # steps at the start of a stream that set its nominal step
+
+
+class StreamRepair:
+    """The rules above for a stream, chunk by chunk (the conditioner node's first step).
+
+    The nominal step is the median of the first NOMINAL_STEPS steps; gaps up to `max_gap_s` are bridged as offline; runs of non-finite values
+    are held back until the next finite sample and interpolated as offline. What offline
+    is an error cannot stop a live stream: a duplicate or out-of-order sample is dropped, a
+    gap too long or a non-finite run too long is passed on unbridged (dropped, for
+    non-finite samples), and each is kept in `problems`. `report()` gives the findings.
+    """
+
+    def __init__(self, max_gap_s: float = 0.05, source: str = 'stream',
+                 channel_names: tuple[str, ...] = CHANNELS) -> None:
+        self.max_gap_s = max_gap_s
+        self.source = source
+        self.names = channel_names
+        self.nominal_ns: float | None = None
+        self._first_steps: list[int] = []
+        self._stream_last: int | None = None
+        self.origin_ns: int | None = None
+        self._last: tuple[int, np.ndarray] | None = None     # last finite sample passed on
+        self._pending_t: list[np.ndarray] = []               # non-finite run, held back
+        self._pending_v: list[np.ndarray] = []
+        self.samples_in = 0
+        self.max_jitter = 0.0
+        self.gaps: list[Gap] = []
+        self.non_finite: dict[str, list] = {}
+        self.problems: list[str] = []
+
+    def push(self, stamps_ns: np.ndarray, values: np.ndarray) -> Bridged:
+        """Samples (n, k) in; repaired samples out (bridged ones flagged False)."""
+        stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
+        values = np.asarray(values, dtype=float)
+        self.samples_in += stamps_ns.size
+        if stamps_ns.size == 0:
+            return _no_samples(values.shape[1] if values.ndim == 2 else len(self.names))
+        if self.origin_ns is None:
+            self.origin_ns = int(stamps_ns[0])
+        stamps_ns, values = self._drop_disorder(stamps_ns, values)
+        self._learn_nominal(stamps_ns)
+        # prepend the held-back run and the last sample passed on (the gap/interp anchor)
+        times = [t for t in self._pending_t] + [stamps_ns]
+        vals = [v for v in self._pending_v] + [values]
+        self._pending_t, self._pending_v = [], []
+        stamps_ns, values = np.concatenate(times), np.concatenate(vals)
+        finite = np.all(np.isfinite(values), axis=1)
+        if not finite.any():
+            self._pending_t, self._pending_v = [stamps_ns], [values]
+            return _no_samples(values.shape[1])
+        last_good = int(np.flatnonzero(finite)[-1])
+        if last_good < stamps_ns.size - 1:             # a non-finite run at the end: hold it
+            self._pending_t = [stamps_ns[last_good + 1:]]
+            self._pending_v = [values[last_good + 1:]]
+            stamps_ns, values = stamps_ns[:last_good + 1], values[:last_good + 1]
+        anchor = self._last
+        if anchor is not None:
+            stamps_ns = np.concatenate([[anchor[0]], stamps_ns])
+            values = np.concatenate([anchor[1][None, :], values])
+        values = self._interpolate_non_finite(stamps_ns, values)
+        out = self._bridge(stamps_ns, values)
+        self._last = (int(out.stamps_ns[-1]), out.values[-1].copy())
+        if anchor is not None:                         # the anchor was passed on before
+            out = Bridged(out.stamps_ns[1:], out.values[1:], out.is_input[1:], out.gaps)
+        return out
+
+    def finish(self) -> list[str]:
+        """End of stream: a non-finite run still held back cannot be bridged."""
+        if self._pending_t:
+            count = int(sum(t.size for t in self._pending_t))
+            self.problems.append(f'{self.source}: {count} samples with non-finite values at the '
+                                 f'end of the stream: dropped')
+            self._pending_t, self._pending_v = [], []
+        return self.problems
+
+    def report(self) -> QualityReport:
+        non_finite = tuple(NonFinite(name, count, first)
+                           for name, (count, first) in self.non_finite.items())
+        return QualityReport(self.samples_in, (self.nominal_ns or 0.0) * 1e-9, self.max_jitter,
+                             tuple(self.gaps), non_finite, ())
+
+    def _learn_nominal(self, stamps_ns: np.ndarray) -> None:
+        """Nominal step: the median of the first NOMINAL_STEPS steps of the stream."""
+        if self.nominal_ns is not None and len(self._first_steps) >= NOMINAL_STEPS:
+            return
+        previous = self._stream_last
+        times = stamps_ns if previous is None else np.concatenate([[previous], stamps_ns])
+        if stamps_ns.size:
+            self._stream_last = int(stamps_ns[-1])
+        self._first_steps += np.diff(times).tolist()[:NOMINAL_STEPS - len(self._first_steps)]
+        if self._first_steps:
+            self.nominal_ns = float(np.median(self._first_steps))
+
+    def _drop_disorder(self, stamps_ns: np.ndarray, values: np.ndarray):
+        previous = self._last[0] if self._last is not None else None
+        if self._pending_t:
+            previous = int(self._pending_t[-1][-1])
+        keep = np.ones(stamps_ns.size, bool)
+        latest = previous
+        for i, stamp in enumerate(stamps_ns.tolist()):    # cheap: checks only, no math
+            if latest is not None and stamp <= latest:
+                keep[i] = False
+            else:
+                latest = stamp
+        if not keep.all():
+            self.problems.append(f'{self.source}: dropped {int((~keep).sum())} duplicate or '
+                                 f'out-of-order samples')
+        return stamps_ns[keep], values[keep]
+
+    def _interpolate_non_finite(self, stamps_ns: np.ndarray, values: np.ndarray) -> np.ndarray:
+        bad = ~np.isfinite(values)
+        if not bad.any():
+            return values
+        t_s = (stamps_ns - self.origin_ns) * 1e-9
+        out = values.copy()
+        for column, name in enumerate(self.names):
+            rows = bad[:, column]
+            if not rows.any():
+                continue
+            good = ~rows
+            out[rows, column] = np.interp(t_s[rows], t_s[good], values[good, column])
+            count, first = self.non_finite.get(name, (0, float(t_s[np.argmax(rows)])))
+            self.non_finite[name] = (count + int(rows.sum()), first)
+            span = np.ptp(t_s[np.flatnonzero(rows).min() - 1: np.flatnonzero(rows).max() + 2])
+            if span > self.max_gap_s:
+                self.problems.append(f'{self.source}: non-finite values in {name} span '
+                                     f'{span * 1e3:.3f} ms, more than max_gap_s: interpolated '
+                                     f'anyway')
+        return out
+
+    def _bridge(self, stamps_ns: np.ndarray, values: np.ndarray) -> Bridged:
+        if self.nominal_ns is None or stamps_ns.size < 2:
+            return Bridged(stamps_ns, values, np.ones(stamps_ns.size, bool), ())
+        steps = np.diff(stamps_ns)
+        ratio = steps / self.nominal_ns
+        is_gap = ratio > GAP_FACTOR
+        if (~is_gap).any():
+            jitter = float(np.abs(ratio[~is_gap] - 1.0).max())
+            if jitter > JITTER_LIMIT and self.max_jitter <= JITTER_LIMIT:
+                self.problems.append(f'{self.source}: non-uniform sample rate (a step '
+                                     f'{jitter:.0%} off the nominal)')
+            self.max_jitter = max(self.max_jitter, jitter)
+        too_long = is_gap & (steps * 1e-9 > self.max_gap_s)
+        for i in np.flatnonzero(too_long):
+            self.problems.append(f'{self.source}: gap of {steps[i] * 1e-6:.3f} ms at '
+                                 f'{(stamps_ns[i] - self.origin_ns) * 1e-9:.6f} s is longer than '
+                                 f'max_gap_s: not bridged')
+        if not (is_gap & ~too_long).any():
+            return Bridged(stamps_ns, values, np.ones(stamps_ns.size, bool), ())
+        # bridge the short gaps piecewise, leave the long ones as they are
+        pieces_t, pieces_v, pieces_in, gaps = [], [], [], []
+        last = 0
+        for i in np.flatnonzero(is_gap & ~too_long):
+            pieces_t.append(stamps_ns[last:i])
+            pieces_v.append(values[last:i])
+            pieces_in.append(np.ones(i - last, bool))
+            part = bridge_gaps(stamps_ns[i:i + 2], values[i:i + 2], self.max_gap_s,
+                               self.source, self.nominal_ns)   # the two samples around it
+            pieces_t.append(part.stamps_ns[:-1])
+            pieces_v.append(part.values[:-1])
+            pieces_in.append(part.is_input[:-1])
+            gaps.append(part.gaps[0]._replace(start_s=(stamps_ns[i] - self.origin_ns) * 1e-9))
+            last = i + 1
+        pieces_t.append(stamps_ns[last:])
+        pieces_v.append(values[last:])
+        pieces_in.append(np.ones(stamps_ns.size - last, bool))
+        self.gaps += gaps
+        return Bridged(np.concatenate(pieces_t), np.concatenate(pieces_v),
+                       np.concatenate(pieces_in), tuple(gaps))
+
+
+def _no_samples(width: int) -> Bridged:
+    return Bridged(np.empty(0, np.int64), np.empty((0, width)), np.empty(0, bool), ())

@@ -22,12 +22,13 @@ NAME = 'bag_recorder'
 WRITE_PERIOD_S = 0.02
 
 DEFAULT_TOPICS = [outputs.IMU_FILTERED_TOPIC, outputs.ODOMETRY_TOPIC, outputs.ACCEL_TOPIC,
-                  outputs.ACCEL_BODY_TOPIC, outputs.EULER_TOPIC]
+                  outputs.ACCEL_BODY_TOPIC, outputs.EULER_TOPIC, '/rollover/data_quality']
 KNOWN_TYPES = {
     outputs.IMU_RAW_TOPIC: cdr.IMU, outputs.IMU_FILTERED_TOPIC: cdr.IMU,
     outputs.ODOMETRY_TOPIC: cdr.ODOMETRY, outputs.ACCEL_TOPIC: cdr.ACCEL_STAMPED,
     outputs.ACCEL_BODY_TOPIC: cdr.ACCEL_STAMPED, outputs.EULER_TOPIC: cdr.VECTOR3_STAMPED,
     '/rollover/initial_orientation': cdr.QUATERNION_STAMPED,
+    '/rollover/data_quality': 'diagnostic_msgs/msg/DiagnosticArray',
 }
 
 PARAMS = [

@@ -7,6 +7,15 @@ stream is flushed exactly); `causal` has no look-ahead (live use, lags the signa
 Publishes the initial attitude q_world_base0 on /rollover/initial_orientation
 (transient-local geometry_msgs/QuaternionStamped, stamp = the first sample's stamp).
 Raw CDR in, decoded and filtered in numpy batches, raw CDR out.
+
+Data quality (core.quality.StreamRepair, the offline rules): gaps up to max_gap_s are
+bridged by linear interpolation and the bridged samples are published flagged as no
+measurement (angular_velocity_covariance[0] = linear_acceleration_covariance[0] = -1) so
+that the integrator integrates across them but does not output them; non-finite values
+are interpolated; what offline is an error (duplicate stamps, gaps too long, ...) is a
+problem here (logged, exit status 1). Findings go to /diagnostics
+(diagnostic_msgs/DiagnosticArray) as they happen, and at the end of the stream also to
+/rollover/data_quality (transient-local), which the recorder stores.
 """
 from __future__ import annotations
 
@@ -18,7 +27,9 @@ from rclpy.node import Node
 
 from rollover_kinematics.core.pipeline import (FILTER_MODES, Conditioner, ImuSamples,
                                                nominal_rate_hz, stamps_to_seconds)
+from rollover_kinematics.core.quality import StreamRepair
 from rollover_kinematics.io import cdr, outputs
+from rollover_kinematics.io.diagnostics import DATA_QUALITY_TOPIC, diagnostic_array_cdr
 from rollover_kinematics.nodes.common import (
     INITIAL_ORIENTATION_TOPIC, TICK_PERIOD_S, NodeError, Param, StreamNodeMixin, StreamStats,
     data_qos, latched_qos, publish_rows, raw_publish_fn, reconstruction_param_specs, run_main)
@@ -40,6 +51,18 @@ PARAMS = reconstruction_param_specs() + [
     Param('gap_limit_s', 0.0, 'report stamp steps longer than this as gaps (0 = 1.5 x the '
                               'median step)'),
 ]
+
+
+def _flag_bridged(samples: ImuSamples, is_input: np.ndarray) -> cdr.CdrBlock:
+    """Imu CDR with covariance[0] = -1 on both vectors of the bridged samples."""
+    covariance = np.zeros((len(samples.stamps_ns), 9))
+    covariance[~is_input, 0] = -1.0
+    return cdr.encode_imu(samples.stamps_ns, outputs.BASE_FRAME,
+                          orientation=np.array([0, 0, 0, 1.0]),
+                          orientation_covariance=outputs.NO_ORIENTATION,
+                          angular_velocity=samples.gyro, angular_velocity_covariance=covariance,
+                          linear_acceleration=samples.accel,
+                          linear_acceleration_covariance=covariance)
 
 
 def _concat(a: ImuSamples, b: ImuSamples) -> ImuSamples:
@@ -81,6 +104,10 @@ class ImuConditioner(StreamNodeMixin, Node):
         self.q0_pub = self.create_publisher(QuaternionStamped, INITIAL_ORIENTATION_TOPIC,
                                             latched_qos())
         self.q0_name = self.q0_pub.topic_name
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.quality_pub = self.create_publisher(DiagnosticArray, DATA_QUALITY_TOPIC,
+                                                 latched_qos())
         self.sent[self.out_name] = 0
         self._rx: list[bytes] = []
         self._rx_t: list[int] = []
@@ -99,6 +126,11 @@ class ImuConditioner(StreamNodeMixin, Node):
         self.n_out = 0
         self.rx_stats = StreamStats('received', gap_limit_s=self.gap_limit_s)
         self.tx_stats = StreamStats('sent')
+        self.repair = StreamRepair(self.params.max_gap_s, self.in_name)
+        self.problems_seen: list[str] = []
+        self.bridged_ns = np.empty(0, np.int64)   # stamps of bridged samples not yet sent
+        self.findings_sent = 0
+        self.quality_sent = False
 
     # ------------------------------------------------------------------ input
     def _on_msg(self, data: bytes) -> None:
@@ -135,7 +167,12 @@ class ImuConditioner(StreamNodeMixin, Node):
             self.get_logger().warning(f'{self.in_name}: {bad} samples out of order')
         if gaps:
             self.get_logger().warning(f'{self.in_name}: {gaps} gaps in the stamps')
-        samples = ImuSamples(arr.stamps_ns, arr.angular_velocity, arr.linear_acceleration)
+        repaired = self.repair.push(arr.stamps_ns, np.hstack([arr.angular_velocity,
+                                                              arr.linear_acceleration]))
+        self.bridged_ns = np.concatenate([self.bridged_ns,
+                                          repaired.stamps_ns[~repaired.is_input]])
+        samples = ImuSamples(repaired.stamps_ns, repaired.values[:, :3], repaired.values[:, 3:])
+        self._report_quality()
         self._emit(self._push(samples))
         self.taken[self.in_name] += len(msgs)
         self.report_progress()
@@ -177,20 +214,46 @@ class ImuConditioner(StreamNodeMixin, Node):
         self.q0_sent = True
         self.get_logger().info(f'offsets estimated; initial q_world_base {np.round(q0, 7)}')
 
+    def _report_quality(self, final: bool = False) -> None:
+        """New findings (and at the end the whole report) on /diagnostics."""
+        for text in self.repair.problems[len(self.problems_seen):]:
+            self.problem(text)
+        self.problems_seen = list(self.repair.problems)
+        report = self.repair.report()
+        findings = report.lines()
+        if len(findings) == self.findings_sent and not final:
+            return
+        for line in findings[self.findings_sent:]:
+            self.get_logger().warning(f'data quality: {line}')
+        self.findings_sent = len(findings)
+        stamp = self.origin_ns if self.origin_ns is not None else 0
+        offsets = self.core.offsets if self.core is not None else None
+        message = diagnostic_array_cdr(stamp, report, offsets)
+        self.diagnostics_pub.publish(message)
+        if final:
+            self.quality_pub.publish(message)
+            self.quality_sent = True
+
     def _emit(self, out: ImuSamples) -> None:
         n = len(out.stamps_ns)
         if n == 0:
             return
+        is_input = ~np.isin(out.stamps_ns, self.bridged_ns)
+        if not is_input.all():
+            self.bridged_ns = self.bridged_ns[self.bridged_ns > out.stamps_ns[-1]]
         if self.handoff is not None:
-            self.handoff.accept(out)
+            self.handoff.accept(out, is_input)
         index = self.n_out + np.arange(n)
         self.n_out += n
         if self.decimate > 1:
             sel = index % self.decimate == 0
             out = ImuSamples(out.stamps_ns[sel], out.gyro[sel], out.accel[sel])
+            is_input = is_input[sel]
         if len(out.stamps_ns) == 0:
             return
         block = outputs.imu_topic(outputs.IMU_FILTERED_TOPIC, out).payloads
+        if not is_input.all():   # bridged samples: no measurement (covariance[0] = -1)
+            block = _flag_bridged(out, is_input)
         times: list[int] | None = [] if self._tracing else None
         self.sent[self.out_name] += publish_rows(self.publish, block.rows, times)
         self.tx_stats.update(out.stamps_ns)
@@ -210,15 +273,20 @@ class ImuConditioner(StreamNodeMixin, Node):
                 out = self.core.finish()
                 self._send_q0()
                 self._emit(out)
+            self.repair.finish()
+            self._report_quality(final=True)
         except ValueError as error:
             self.problem(f'end of stream: cannot condition the stream: {error}')
+            problem = True
+        if self.problems_seen:          # what offline would have refused
             problem = True
         losses = self.input_losses()
         if losses:
             self.problem(f'lost input samples: {losses} (expected {self.eos_expected}, '
                          f'received {self.taken})')
             problem = True
-        counts = {self.out_name: self.sent[self.out_name], self.q0_name: int(self.q0_sent)}
+        counts = {self.out_name: self.sent[self.out_name], self.q0_name: int(self.q0_sent),
+                  self.quality_pub.topic_name: int(self.quality_sent)}
         self.publish_eos(counts, problem)
         if self.handoff is not None:
             self.handoff.end(problem)          # the integrator finishes right away

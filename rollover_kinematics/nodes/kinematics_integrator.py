@@ -4,8 +4,12 @@ The core `KinematicsIntegrator` (attitude by RK4 or exp, gravity removal, veloci
 displacement) from the initial attitude on /rollover/initial_orientation (its stamp is
 the time origin), outputs encoded by io/outputs.kinematics_topics exactly as
 `reconstruct` writes them. Every sample is integrated; `publish_rate_hz` publishes every
-k-th result (0 = every sample). One sample is held back so that the angular acceleration
-(central differences) equals the offline one at batch boundaries too.
+k-th result (0 = every sample). The core `KinematicsStream` holds one sample back so that
+the angular acceleration (central differences) equals the offline one at batch boundaries
+too; it also moves the accelerations to the CG (`imu_position_base`) and computes the named
+body points (`point_names`, /rollover/points/<name>/{odometry,accel}). Samples that the
+conditioner bridged across a gap (covariance[0] = -1 on both vectors: no measurement) are
+integrated but not published, as `reconstruct` does.
 """
 from __future__ import annotations
 
@@ -15,8 +19,7 @@ import time
 import numpy as np
 from rclpy.node import Node
 
-from rollover_kinematics.core.pipeline import (ImuSamples, Kinematics, KinematicsIntegrator,
-                                               nominal_rate_hz)
+from rollover_kinematics.core.pipeline import ImuSamples, KinematicsStream, nominal_rate_hz
 from rollover_kinematics.io import cdr, outputs
 from rollover_kinematics.nodes.common import (
     INITIAL_ORIENTATION_TOPIC, TICK_PERIOD_S, Param, StreamNodeMixin, StreamStats, data_qos,
@@ -38,14 +41,6 @@ PARAMS = reconstruction_param_specs() + [
 ]
 
 
-def _cat(a, b):
-    return type(a)(*(np.concatenate([x, y]) for x, y in zip(a, b)))
-
-
-def _take(a, start, stop=None):
-    return type(a)(*(x[start:stop] for x in a))
-
-
 class KinematicsIntegratorNode(StreamNodeMixin, Node):
     """Thin adapter: conditioned Imu CDR (or direct hand-off) -> core -> output CDR."""
 
@@ -63,8 +58,13 @@ class KinematicsIntegratorNode(StreamNodeMixin, Node):
         self.gap_limit_s = self.number('gap_limit_s', 0.0)
         self.direct = direct
         types = (Odometry, AccelStamped, AccelStamped, Vector3Stamped)
+        topics = list(OUTPUT_TOPICS)
+        for name in self.params.point_names:
+            types += (Odometry, AccelStamped)
+            topics += [f'{outputs.POINTS_PREFIX}/{name}/odometry',
+                       f'{outputs.POINTS_PREFIX}/{name}/accel']
         self.pubs = [self.create_publisher(t, name, data_qos())
-                     for t, name in zip(types, OUTPUT_TOPICS)]
+                     for t, name in zip(types, topics)]
         self.out_names = [p.topic_name for p in self.pubs]
         self.fns = [raw_publish_fn(p) for p in self.pubs]
         for name in self.out_names:
@@ -90,10 +90,8 @@ class KinematicsIntegratorNode(StreamNodeMixin, Node):
     def _new_stream(self) -> None:
         self.q0: np.ndarray | None = None
         self.origin_ns: int | None = None
-        self.core: KinematicsIntegrator | None = None
-        self.waiting: list[ImuSamples] = []    # conditioned samples before q0 arrived
-        self.prev = None    # (cond, kin) of the last emitted sample (gradient context)
-        self.held = None    # (cond, kin) of the sample held back
+        self.core: KinematicsStream | None = None
+        self.waiting: list[tuple[ImuSamples, np.ndarray]] = []   # (samples, is_input) before q0
         self.decimate = 0   # 0: not known yet
         self.n_out = 0
         self.rx_stats = StreamStats('received', gap_limit_s=self.gap_limit_s)
@@ -115,10 +113,11 @@ class KinematicsIntegratorNode(StreamNodeMixin, Node):
             return
         self.q0 = np.asarray(q_world_base0, float)
         self.origin_ns = int(origin_ns)
-        self.core = KinematicsIntegrator(self.params, self.q0, self.origin_ns)
+        self.core = KinematicsStream(self.params, self.q0, self.origin_ns)
+        self.is_input = np.empty(0, bool)   # flags of the samples the core holds back
         waiting, self.waiting = self.waiting, []
-        for chunk in waiting:
-            self._integrate(chunk)
+        for chunk, is_input in waiting:
+            self._integrate(chunk, is_input)
 
     def _on_msg(self, data: bytes) -> None:
         self._rx.append(data)
@@ -147,23 +146,29 @@ class KinematicsIntegratorNode(StreamNodeMixin, Node):
         if self._tracing:
             rx_t, self._rx_t = self._rx_t, []
             self.trace.add('received', arr.stamps_ns, np.asarray(rx_t, np.int64))
-        self.accept(ImuSamples(arr.stamps_ns, arr.angular_velocity, arr.linear_acceleration))
+        bridged = ((arr.angular_velocity_covariance[:, 0] == -1)
+                   & (arr.linear_acceleration_covariance[:, 0] == -1))
+        self.accept(ImuSamples(arr.stamps_ns, arr.angular_velocity, arr.linear_acceleration),
+                    ~bridged)
         self.taken[self.in_name] += len(msgs)
         self.report_progress()
 
-    def accept(self, conditioned: ImuSamples) -> None:
-        """Conditioned samples (from the topic or handed over directly)."""
+    def accept(self, conditioned: ImuSamples, is_input: np.ndarray | None = None) -> None:
+        """Conditioned samples (from the topic or handed over directly); `is_input` False
+        for samples bridged across a gap (integrated, not published)."""
         if len(conditioned.stamps_ns) == 0:
             return
+        if is_input is None:
+            is_input = np.ones(len(conditioned.stamps_ns), bool)
         gaps, bad = self.rx_stats.update(conditioned.stamps_ns)
         if bad:
             self.get_logger().warning(f'{self.in_name}: {bad} samples out of order')
         if gaps:
             self.get_logger().warning(f'{self.in_name}: {gaps} gaps in the stamps')
         if self.core is None:
-            self.waiting.append(conditioned)
+            self.waiting.append((conditioned, is_input))
             return
-        self._integrate(conditioned)
+        self._integrate(conditioned, is_input)
 
     def end(self, problem: bool = False) -> None:
         """Direct hand-off: the conditioner has finished the stream."""
@@ -172,47 +177,41 @@ class KinematicsIntegratorNode(StreamNodeMixin, Node):
         self._finish('complete')
 
     # ------------------------------------------------------------------ core
-    def _integrate(self, conditioned: ImuSamples, final: bool = False) -> None:
-        if self.decimate == 0:
+    def _integrate(self, conditioned: ImuSamples, is_input: np.ndarray,
+                   final: bool = False) -> None:
+        if self.decimate == 0 and len(conditioned.stamps_ns) >= 2:
             k = 1
-            if self.publish_rate_hz > 0 and len(conditioned.stamps_ns) >= 2:
+            if self.publish_rate_hz > 0:
                 k = max(1, int(round(nominal_rate_hz(conditioned.stamps_ns)
                                      / self.publish_rate_hz)))
             self.decimate = k
-        if len(conditioned.stamps_ns):
-            kin = self.core.push(conditioned)
-            new = (conditioned, kin)
-        else:
-            new = None
-        parts = [p for p in (self.prev, self.held, new) if p is not None]
-        if not parts:
-            return
-        cond = parts[0][0]
-        kin = parts[0][1]
-        for c, k in parts[1:]:
-            cond, kin = _cat(cond, c), _cat(kin, k)
-        start = 0 if self.prev is None else 1
-        stop = len(kin.stamps_ns) if final else len(kin.stamps_ns) - 1
-        if stop > start:
-            topics = outputs.kinematics_topics(cond, kin)[1:]   # [0] is imu_filtered
-            self._publish(topics, start, stop)
-            self.prev = (_take(cond, stop - 1, stop), _take(kin, stop - 1, stop))
-        self.held = (_take(cond, stop), _take(kin, stop)) if stop < len(kin.stamps_ns) else None
+        self.is_input = np.concatenate([self.is_input, is_input])
+        chunks = [self.core.push(conditioned)] + ([self.core.finish()] if final else [])
+        for chunk in chunks:
+            if chunk is None:
+                continue
+            n = len(chunk.kinematics.stamps_ns)
+            keep, self.is_input = self.is_input[:n], self.is_input[n:]
+            topics = outputs.kinematics_topics(chunk.conditioned, chunk.kinematics,
+                                               chunk.alpha_base)[1:]   # [0] is imu_filtered
+            for name, point in chunk.points.items():
+                topics += outputs.point_topics(name, chunk.kinematics, point, chunk.alpha_base)
+            self._publish(topics, np.flatnonzero(keep))
 
-    def _publish(self, topics, start: int, stop: int) -> None:
-        index = self.n_out + np.arange(stop - start)
-        self.n_out += stop - start
-        sel = slice(start, stop)
-        if self.decimate > 1:
-            sel = start + np.flatnonzero(index % self.decimate == 0)
-            if sel.size == 0:
-                return
+    def _publish(self, topics, rows: np.ndarray) -> None:
+        """Publish the chosen rows of each topic (every k-th with publish_rate_hz)."""
+        index = self.n_out + np.arange(rows.size)
+        self.n_out += rows.size
+        self.decimate = max(self.decimate, 1)
+        sel = rows[index % self.decimate == 0] if self.decimate > 1 else rows
+        if sel.size == 0:
+            return
         stamps = topics[0].log_time_ns[sel]
         odom_times: list[int] | None = [] if self._tracing else None
         for k, (fn, name, item) in enumerate(zip(self.fns, self.out_names, topics)):
-            rows = np.ascontiguousarray(item.payloads.rows[sel])
+            block = np.ascontiguousarray(item.payloads.rows[sel])
             # trace the first topic (odometry) only
-            self.sent[name] += publish_rows(fn, rows, odom_times if k == 0 else None)
+            self.sent[name] += publish_rows(fn, block, odom_times if k == 0 else None)
         self.tx_stats.update(stamps)
         if odom_times is not None:
             self.trace.add('published', stamps, np.asarray(odom_times, np.int64))
@@ -227,7 +226,7 @@ class KinematicsIntegratorNode(StreamNodeMixin, Node):
             problem = True
         elif self.core is not None:
             self._integrate(ImuSamples(np.empty(0, np.int64), np.empty((0, 3)),
-                                       np.empty((0, 3))), final=True)
+                                       np.empty((0, 3))), np.empty(0, bool), final=True)
         losses = self.input_losses()
         if losses:
             self.problem(f'lost input samples: {losses} (expected {self.eos_expected}, '

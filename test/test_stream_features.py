@@ -1,0 +1,101 @@
+"""The streaming graph has the batch command's data-quality rules, lever arm and body points.
+
+Real multi-process graphs (loopback DDS, private domain) against `reconstruct`.
+"""
+import numpy as np
+import pytest
+
+from rollover_kinematics.cli import DEFAULT_STAMP_BASE_NS, reconstruct_bag
+from rollover_kinematics.core import quaternion as quat
+from rollover_kinematics.core.pipeline import ImuSamples
+from rollover_kinematics.io import cdr, outputs
+from rollover_kinematics.io.bag import list_topics, read_topic_raw
+from rollover_kinematics.io.cdr import jazzy_typestore
+from rollover_kinematics.io.mcap_writer import write_rosbag2_mcap
+from rollover_kinematics.run import run_graph
+from rollover_kinematics.sim import DollyScenario, simulate_dolly
+
+pytest.importorskip('rclpy')
+
+PARAMS = """/**:
+  ros__parameters:
+    initial_orientation_rpy_deg: [23.0, 0.0, 0.0]
+    initial_velocity_world: [0.0, -13.408, 0.0]
+    bias_window_s: [0.0, 0.3]
+"""
+
+
+@pytest.fixture(scope='module')
+def damaged_bag(tmp_path_factory):
+    """1 s of the simulated rollover with 8 ms dropped during the roll and a NaN."""
+    sim = simulate_dolly(DollyScenario(duration_s=1.0))
+    stamps = DEFAULT_STAMP_BASE_NS + np.round(sim.t * 1e9).astype(np.int64)
+    keep = np.ones(stamps.size, bool)
+    keep[7000:7080] = False
+    accel = sim.accel_body.copy()
+    accel[8000, 1] = np.nan
+    samples = ImuSamples(stamps[keep], sim.gyro_body[keep], accel[keep])
+    bag = tmp_path_factory.mktemp('damaged') / 'in'
+    write_rosbag2_mcap(bag, [outputs.imu_topic(outputs.IMU_RAW_TOPIC, samples)])
+    return bag
+
+
+def odometry(bag):
+    return cdr.decode_odometry(read_topic_raw(bag, outputs.ODOMETRY_TOPIC)[1])
+
+
+def assert_same_odometry(streamed, batch):
+    np.testing.assert_array_equal(streamed.stamps_ns, batch.stamps_ns)
+    np.testing.assert_allclose(streamed.position, batch.position, rtol=0, atol=1e-6)
+    angle = quat.angle_between(outputs.wxyz(streamed.orientation), outputs.wxyz(batch.orientation))
+    assert angle.max() < 1e-6
+
+
+@pytest.mark.parametrize('layout', ['composed', 'separate'])
+def test_gap_and_nan_are_bridged_as_offline(tmp_path, damaged_bag, layout):
+    params = tmp_path / 'params.yaml'
+    params.write_text(PARAMS)
+    result = reconstruct_bag(damaged_bag, tmp_path / 'batch', params, outputs.IMU_RAW_TOPIC,
+                             quiet=True)
+    assert [g.bridged_samples for g in result.quality.gaps] == [80]
+    out = run_graph(damaged_bag, tmp_path / 'stream', params, layout=layout, echo=False)
+    assert_same_odometry(odometry(out), odometry(tmp_path / 'batch'))
+    # the bridged samples travel on imu_filtered flagged as no measurement
+    imu = cdr.decode_imu(read_topic_raw(out, outputs.IMU_FILTERED_TOPIC)[1])
+    bridged = imu.angular_velocity_covariance[:, 0] == -1
+    assert bridged.sum() == 80
+    assert not np.isin(imu.stamps_ns[bridged], odometry(out).stamps_ns).any()
+    # the data-quality summary is stored in the bag
+    assert list_topics(out)['/rollover/data_quality'][1] == 1
+    raw = read_topic_raw(out, '/rollover/data_quality')[1][0]
+    array = jazzy_typestore().deserialize_cdr(raw, 'diagnostic_msgs/msg/DiagnosticArray')
+    text = ' '.join(kv.value for kv in array.status[0].values)
+    assert 'bridged 80 samples' in text and 'non-finite values in accel_y' in text
+
+
+def test_lever_arm_and_body_points_stream_as_offline(tmp_path):
+    sim = simulate_dolly(DollyScenario(duration_s=1.0))
+    bag = tmp_path / 'in'
+    stamps = DEFAULT_STAMP_BASE_NS + np.round(sim.t * 1e9).astype(np.int64)
+    write_rosbag2_mcap(bag, [outputs.imu_topic(outputs.IMU_RAW_TOPIC,
+                                               ImuSamples(stamps, sim.gyro_body, sim.accel_body))])
+    params = tmp_path / 'params.yaml'
+    params.write_text(PARAMS + '    imu_position_base: [0.3, -0.2, 0.1]\n'
+                               '    point_names: [head]\n'
+                               '    point_positions_base: [0.4, -0.35, 0.6]\n')
+    reconstruct_bag(bag, tmp_path / 'batch', params, outputs.IMU_RAW_TOPIC, quiet=True)
+    point_topics = ['/rollover/points/head/odometry:nav_msgs/msg/Odometry',
+                    '/rollover/points/head/accel:geometry_msgs/msg/AccelStamped']
+    recorder_topics = [outputs.ODOMETRY_TOPIC, outputs.ACCEL_TOPIC] + point_topics
+    out = run_graph(bag, tmp_path / 'stream', params, layout='separate', echo=False,
+                    extra={'bag_recorder': ['-p', f"topics:={recorder_topics}".replace("'", '"')]})
+    assert_same_odometry(odometry(out), odometry(tmp_path / 'batch'))
+    streamed = cdr.decode_odometry(read_topic_raw(out, '/rollover/points/head/odometry')[1])
+    batch = cdr.decode_odometry(read_topic_raw(tmp_path / 'batch',
+                                               '/rollover/points/head/odometry')[1])
+    np.testing.assert_array_equal(streamed.stamps_ns, batch.stamps_ns)
+    np.testing.assert_allclose(streamed.position, batch.position, rtol=0, atol=1e-6)
+    accel = cdr.decode_accel_stamped(read_topic_raw(out, '/rollover/points/head/accel')[1])
+    accel_batch = cdr.decode_accel_stamped(read_topic_raw(tmp_path / 'batch',
+                                                          '/rollover/points/head/accel')[1])
+    np.testing.assert_allclose(accel.linear, accel_batch.linear, rtol=0, atol=1e-6)

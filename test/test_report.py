@@ -93,3 +93,18 @@ def test_report_without_truth_and_overwrite(bags, tmp_path, capsys):
     assert 'not a report directory' in capsys.readouterr().err
     assert (other / 'keep.txt').exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ['other', 'r']
+
+
+def test_report_plots_the_validation_accelerometer(tmp_path):
+    """The paper's validation: with a second accelerometer the report adds its figure."""
+    sim, rec = tmp_path / 'sim', tmp_path / 'rec'
+    cli.simulate_bag(sim, 10000.0, 1.5, 'none', 0, validation_position=(1.2, 0.0, -0.1))
+    params = tmp_path / 'params.yaml'
+    params.write_text(default_config_path('j2114_dolly.yaml').read_text()
+                      + '    validation_accel_topic: /imu/validation\n'
+                        '    validation_accel_position_base: [1.2, 0.0, -0.1]\n')
+    cli.reconstruct_bag(sim, rec, params, '/imu/data_raw', quiet=True)
+    index = cli.main(['report', str(rec), '-o', str(tmp_path / 'report')])
+    assert index == 0
+    _check_png(tmp_path / 'report' / 'validation.png')
+    assert 'validation.png' in (tmp_path / 'report' / 'index.html').read_text()

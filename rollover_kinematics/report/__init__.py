@@ -185,6 +185,9 @@ def write_report(bag, out_dir, *, truth_bag=None, overwrite: bool = False,
             'box at key times, seen from behind; roof red, front amber, floor and wheels dark')
         add(fg.truth_errors(data, tmp), 'errors against truth: attitude (deg) and CG '
             'displacement (m)')
+        add(fg.validation(data, tmp, bag), "validation as in the paper (section 4.1): the "
+            "second accelerometer integrated on its own against the rigid-body prediction "
+            "of its point")
         notes = []
         if series.specific_force_base is None:
             notes.append('no /rollover/imu_filtered at the result stamps: the figure with and '

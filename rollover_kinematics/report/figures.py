@@ -238,6 +238,40 @@ def truth_errors(data: ReportData, out_dir: Path) -> str | None:
     return _save(fig, out_dir, 'truth_errors.png')
 
 
+def validation(data: ReportData, out_dir: Path, bag) -> str | None:
+    """The paper's validation (section 4.1), when the bag holds it: the second
+    accelerometer's own double integral against the rigid-body prediction of its point."""
+    from rollover_kinematics.io import cdr
+    from rollover_kinematics.io.bag import list_topics, read_topic_raw
+    topics = list_topics(bag)
+    names = ('/rollover/validation/integrated_position', '/rollover/validation/predicted_position')
+    if not all(name in topics for name in names):
+        return None
+    integrated, predicted = (cdr.decode_vector3_stamped(read_topic_raw(bag, name)[1])
+                             for name in names)
+    t = (integrated.stamps_ns - integrated.stamps_ns[0]) * 1e-9
+    difference = integrated.vector - predicted.vector
+    plt = pyplot()
+    ts = _stride(len(t))
+    fig, axs = plt.subplots(4, 1, figsize=(9, 9), sharex=True, layout='constrained')
+    for i, axis in enumerate('XYZ'):
+        axs[i].plot(t[ts], predicted.vector[ts, i], color=AXIS_COLOURS[i], lw=1.4,
+                    label='rigid-body prediction from the CG solution')
+        axs[i].plot(t[ts], integrated.vector[ts, i], color='k', lw=0.9, linestyle=(0, (4, 3)),
+                    label="second accelerometer's own double integral")
+        axs[i].set_ylabel(f'{axis} (m)')
+    axs[0].legend(loc='upper left', fontsize='small')
+    norm = np.linalg.norm(difference, axis=1)
+    axs[3].plot(t[ts], norm[ts], color='tab:red', lw=1.3,
+                label=f'|difference| (max {norm.max():.3g} m)')
+    axs[3].set_ylabel('difference (m)')
+    axs[3].set_xlabel('time (s)')
+    axs[3].legend(loc='upper left')
+    _title(fig, data, "Validation as in the paper: displacement of the second accelerometer's "
+                      'point, world')
+    return _save(fig, out_dir, 'validation.png')
+
+
 # --------------------------------------------------------------------------- filmstrip
 # Vehicle drawn as a box about the CG, body frame (m): x forward, y left, z up.
 BODY_X, BODY_Y, BODY_Z = (-2.4, 2.4), (-0.9, 0.9), (-0.3, 0.9)

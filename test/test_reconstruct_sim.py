@@ -102,7 +102,10 @@ def test_cli_reconstruct_refuses_existing_output_and_names_missing_topic(tmp_pat
 
 
 def test_cli_help_on_every_subcommand(capsys):
-    for command in ('simulate', 'reconstruct', 'demo'):
+    from rollover_kinematics.cli import build_parser
+    commands = build_parser()._subparsers._group_actions[0].choices
+    assert {'simulate', 'reconstruct', 'demo', 'import', 'export', 'report', 'run'} <= set(commands)
+    for command in commands:
         with pytest.raises(SystemExit) as info:
             main([command, '--help'])
         assert info.value.code == 0

@@ -204,3 +204,20 @@ def test_stream_repair_reports_what_offline_rejects():
     out_stamps, _, _ = stream_through(repair, stamps[:699], values[-699:], [100])
     assert len(out_stamps) == 695
     assert any('non-finite values at the end of the stream: dropped' in p for p in repair.problems)
+
+
+@pytest.mark.parametrize('sizes', [[1], [64], [2000]])
+def test_stream_saturation_equals_offline(sizes):
+    from rollover_kinematics.core.quality import StreamRepair
+    stamps, values = ramp()
+    values = np.sin(values / 40.0)
+    values[:, 5] = 9.0                                   # constant start: not a clipped peak
+    values[300:, 5] = np.linspace(8.9, -3.0, 1700)
+    values[1200:1260, 3] = values[:, 3].max() + 10.0     # clipped at full scale
+    values[1500:1503, 3] = values[:, 3].max()            # too short to count
+    values[1800:1810, 1] = values[:, 1].min() - 1.0      # clipped at the negative end
+    offline = inspect_and_repair(stamps, values).report.saturation
+    repair = StreamRepair()
+    stream_through(repair, stamps, values, sizes)
+    assert sorted(repair.report().saturation) == sorted(offline)
+    assert {s.channel for s in offline} == {'accel_x', 'gyro_y'}

@@ -213,6 +213,42 @@ def inspect_and_repair(stamps_ns: np.ndarray, values: np.ndarray, max_gap_s: flo
 NOMINAL_STEPS = 100   # steps at the start of a stream that set its nominal step
 
 
+class _ExtremeRuns:
+    """Runs of equal samples at the running maximum (or minimum) of one channel, so that
+    at the end of a stream the runs at the record's extreme are known (as `_saturation`)."""
+
+    def __init__(self, sign: float) -> None:
+        self.sign = sign                  # +1 tracks the maximum, -1 the minimum
+        self.extreme = -np.inf
+        self.runs: list[list[float]] = []   # [start_s, end_s, count] at the extreme
+        self.open = False                 # the last sample seen sits at the extreme
+        self.first = True                 # no sample seen yet
+
+    def push(self, t_s: np.ndarray, values: np.ndarray) -> None:
+        signed = self.sign * values
+        for t, value in zip(t_s.tolist(), signed.tolist()):   # only on new extremes below
+            if value > self.extreme:
+                self.extreme, self.runs, self.open = value, [], False
+            if value == self.extreme:
+                if self.open:
+                    self.runs[-1][1] = t
+                    self.runs[-1][2] += 1
+                else:
+                    self.runs.append([t, t, 1, self.first])
+                    self.open = True
+            else:
+                self.open = False
+            self.first = False
+
+    def found(self, name: str) -> list[Saturation]:
+        """Runs at the extreme of SATURATION_RUN or more samples, not touching an end."""
+        value = self.sign * self.extreme
+        return [Saturation(name, float(value), start, end)
+                for i, (start, end, count, at_start) in enumerate(self.runs)
+                if count >= SATURATION_RUN and value != 0 and not at_start
+                and not (self.open and i == len(self.runs) - 1)]
+
+
 class StreamRepair:
     """The rules above for a stream, chunk by chunk (the conditioner node's first step).
 
@@ -240,6 +276,7 @@ class StreamRepair:
         self.gaps: list[Gap] = []
         self.non_finite: dict[str, list] = {}
         self.problems: list[str] = []
+        self._extremes = [(_ExtremeRuns(1.0), _ExtremeRuns(-1.0)) for _ in channel_names]
 
     def push(self, stamps_ns: np.ndarray, values: np.ndarray) -> Bridged:
         """Samples (n, k) in; repaired samples out (bridged ones flagged False)."""
@@ -275,7 +312,21 @@ class StreamRepair:
         self._last = (int(out.stamps_ns[-1]), out.values[-1].copy())
         if anchor is not None:                         # the anchor was passed on before
             out = Bridged(out.stamps_ns[1:], out.values[1:], out.is_input[1:], out.gaps)
+        self._track_extremes(out)
         return out
+
+    def _track_extremes(self, out: Bridged) -> None:
+        """Saturation is judged on the input samples (as offline, before bridging)."""
+        t_s = (out.stamps_ns[out.is_input] - self.origin_ns) * 1e-9
+        values = out.values[out.is_input]
+        for column, trackers in enumerate(self._extremes):
+            channel = values[:, column]
+            for tracker in trackers:
+                # fast path: only samples reaching the running extreme matter
+                if tracker.open or (tracker.sign * channel >= tracker.extreme).any():
+                    tracker.push(t_s, channel)
+                elif channel.size:
+                    tracker.first = False
 
     def finish(self) -> list[str]:
         """End of stream: a non-finite run still held back cannot be bridged."""
@@ -289,8 +340,10 @@ class StreamRepair:
     def report(self) -> QualityReport:
         non_finite = tuple(NonFinite(name, count, first)
                            for name, (count, first) in self.non_finite.items())
+        saturation = tuple(flag for name, trackers in zip(self.names, self._extremes)
+                           for tracker in trackers for flag in tracker.found(name))
         return QualityReport(self.samples_in, (self.nominal_ns or 0.0) * 1e-9, self.max_jitter,
-                             tuple(self.gaps), non_finite, ())
+                             tuple(self.gaps), non_finite, saturation)
 
     def _learn_nominal(self, stamps_ns: np.ndarray) -> None:
         """Nominal step: the median of the first NOMINAL_STEPS steps of the stream."""

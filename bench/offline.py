@@ -101,7 +101,8 @@ def main() -> int:
     ahrs_s, q_ahrs = best_of(lambda: ahrs_angular_rate(q0, 10_000.0, sim.gyro_body), 1)
     rows.append(('ahrs AngularRate (closed form, per sample)', ahrs_s, error(q_ahrs)))
     for name in ('rk4', 'exp'):
-        seconds, q = best_of(lambda: integrate_orientation(q0, sim.t, sim.gyro_body, name), 10)
+        seconds, q = best_of(lambda name=name: integrate_orientation(q0, sim.t, sim.gyro_body, name),
+                             10)
         rows.append((f'core attitude, {name}', seconds, error(q)))
     core_s, result = best_of(lambda: reconstruct(samples, params), 10)
     rows.append(('core alone (filters + attitude + nav)', core_s,

@@ -13,12 +13,6 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
-import pytest
-
-from rollover_kinematics.cli import DEFAULT_STAMP_BASE_NS
-from rollover_kinematics.core.pipeline import ImuSamples, reconstruct
-from rollover_kinematics.io.params import default_config_path, load_params
-from rollover_kinematics.sim import DollyScenario, simulate_dolly
 
 G = 9.80665
 J211 = np.array([1.0, -1.0, -1.0])
@@ -149,21 +143,3 @@ def dolly_csv_columns(sim, time_unit: str = 's') -> dict[str, np.ndarray]:
     return {f'time [{time_unit}]': sim.t * scale,
             'ax [g]': accel[:, 0], 'ay [g]': accel[:, 1], 'az [g]': accel[:, 2],
             'wx [deg/s]': gyro[:, 0], 'wy [deg/s]': gyro[:, 1], 'wz [deg/s]': gyro[:, 2]}
-
-
-# Fixtures shared by the import tests: a 3 s simulated rollover and its direct reconstruction.
-
-@pytest.fixture(scope='module')
-def sim():
-    return simulate_dolly(DollyScenario(duration_s=3.0))
-
-
-@pytest.fixture(scope='module')
-def params():
-    return load_params(default_config_path('j2114_dolly.yaml'))[0]
-
-
-@pytest.fixture(scope='module')
-def direct(sim, params):
-    stamps = DEFAULT_STAMP_BASE_NS + np.round(sim.t * 1e9).astype(np.int64)
-    return reconstruct(ImuSamples(stamps, sim.gyro_body, sim.accel_body), params)

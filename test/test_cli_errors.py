@@ -6,7 +6,6 @@ from rollover_kinematics.cli import main, simulate_bag
 from rollover_kinematics.core.pipeline import ImuSamples
 from rollover_kinematics.io import cdr, outputs
 from rollover_kinematics.io.mcap_writer import TopicArrays, write_rosbag2_mcap
-from rollover_kinematics.io.params import default_config_path
 
 G = 9.80665
 

@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 
-from fixtures_import import direct, params, sim  # noqa: F401 (fixtures)
 from fixtures_import import G, dolly_csv_columns, write_csv
 from rollover_kinematics.cli import DEFAULT_STAMP_BASE_NS, main
 from rollover_kinematics.core import quaternion as quat
@@ -12,8 +11,6 @@ from rollover_kinematics.importer import (DEFAULT_STAMP_BASE_NS as IMPORT_BASE, 
                                           bridge_gaps, import_imu, parse_stamp_base)
 from rollover_kinematics.io.axes import normalise_unit, rate_factor, accel_factor
 from rollover_kinematics.io.bag import read_imu
-from rollover_kinematics.io.params import default_config_path, load_params
-from rollover_kinematics.sim import DollyScenario, simulate_dolly
 
 COLUMNS = dict(accel_columns='ax,ay,az', gyro_columns='wx,wy,wz')
 

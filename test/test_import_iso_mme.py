@@ -14,16 +14,15 @@ import sys
 import numpy as np
 import pytest
 
-from fixtures_import import direct, params, sim  # noqa: F401 (fixtures)
 from fixtures_import import CODES, G, channel_text, dolly_channels, write_iso_mme, zip_directory
-from rollover_kinematics.cli import DEFAULT_STAMP_BASE_NS, main, reconstruct_bag
+from rollover_kinematics.cli import main, reconstruct_bag
 from rollover_kinematics.core import quaternion as quat
-from rollover_kinematics.core.pipeline import ImuSamples, reconstruct
+from rollover_kinematics.core.pipeline import reconstruct
 from rollover_kinematics.importer import ImportDataError, import_imu, import_to_bag
 from rollover_kinematics.io.bag import read_imu
 from rollover_kinematics.io.iso_mme import (choose_channels, decode_text, parse_channel_text,
                                             read_iso_mme, read_mme_imu)
-from rollover_kinematics.io.params import default_config_path, load_params
+from rollover_kinematics.io.params import default_config_path
 from rollover_kinematics.sim import DollyScenario, simulate_dolly
 
 ATTITUDE_TOL_DEG = 1e-6

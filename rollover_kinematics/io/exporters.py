@@ -464,6 +464,7 @@ def write_madymo(series: ResultSeries, path: Path | str, *, indices: np.ndarray 
         file.write(f'<MADYMO_INCLUDE RELEASE={quoteattr(release)}>\n')
         file.write(_comment(note))
         for k, (name, desc, values) in enumerate(funcs):
+            file.write(_comment(desc))
             file.write(f'<FUNCTION.XY ID="{first_id + k}" NAME={quoteattr(name)}>\n')
             file.write('  <TABLE TYPE="XY_PAIR">\n<![CDATA[| XI YI |\n')
             file.write(_rows([series.t, values], idx, ' '))

@@ -439,7 +439,7 @@ def read_mme_imu(path: Path | str, mapping: Mapping[str, str] | None = None) -> 
         notes: list[str] = []
         reference_role = ROLES[0]
         reference = channels[reference_role]
-        for role, channel in channels.items():
+        for channel in channels.values():
             if len(channel.values) != len(reference.values):
                 raise ImportDataError(
                     f'channels of unequal length: {reference.code} ({reference.file}) has '

@@ -285,6 +285,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     from rollover_kinematics.run import add_run_parser
     add_run_parser(sub)
+    from rollover_kinematics.recover_cmd import add_recover_parser
+    add_recover_parser(sub)
 
     from rollover_kinematics.post import add_export_parser, add_report_parser
     add_export_parser(sub)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -31,6 +32,9 @@ NODE_MODULES = {
 }
 LAYOUTS = ('separate', 'composed')
 STOP_GRACE_S = 10.0
+SHM_DIR = Path('/dev/shm')
+SHM_REFRESH_S = 1.0
+END_LINE = re.compile(r'\]: end of stream(: | \()')
 
 
 class RunError(Exception):
@@ -93,15 +97,23 @@ class Graph:
     """Child processes of one graph, their output and their orderly stop."""
 
     def __init__(self, commands: dict[str, list[str]], env: dict[str, str], echo: bool = True,
-                 log_dir: Path | None = None):
+                 log_dir: Path | None = None, require_end: bool = False):
+        """require_end: a node that exits 0 without having logged the end of its stream
+        (stopped by SIGINT/SIGTERM from outside) is a failure too."""
         self.commands = commands
+        self.require_end = require_end
         self.env = env
         self.echo = echo
         self.log_dir = log_dir
         self.procs: dict[str, subprocess.Popen] = {}
         self.tails: dict[str, deque] = {}
         self.threads: list[threading.Thread] = []
+        self.pumps: dict[str, threading.Thread] = {}
         self.lock = threading.Lock()
+        self.shm: dict[str, set[str]] = {}      # node -> Fast DDS segments it uses
+        self._shm_t = 0.0
+        self.removed_shm: list[str] = []
+        self._ended: set[str] = set()
 
     def start(self) -> None:
         for name, argv in self.commands.items():
@@ -113,6 +125,7 @@ class Graph:
             thread = threading.Thread(target=self._pump, args=(name, proc), daemon=True)
             thread.start()
             self.threads.append(thread)
+            self.pumps[name] = thread
 
     def _pump(self, name: str, proc: subprocess.Popen) -> None:
         log = (self.log_dir / f'{name}.log').open('w') if self.log_dir else None
@@ -141,17 +154,45 @@ class Graph:
                     running.append(name)
                 elif code != 0:
                     self.stop()
-                    raise RunError(f'node {name} exited with status {code}: '
-                                   f'{self.last_error(name)}')
+                    raise RunError(f'node {name} {exit_text(code)}: {self.last_error(name)}')
+                elif self.require_end and not self.ended(name):
+                    self.stop()
+                    raise RunError(f'node {name} exited (status 0) before the end of the '
+                                   'stream: stopped by SIGINT/SIGTERM?')
             if not running:
                 return
             if time.monotonic() > deadline:
                 self.stop()
                 raise RunError(f'timed out after {timeout_s:g} s waiting for '
                                f'{", ".join(running)}')
+            self._note_shm()
             if poll is not None:
                 poll()
             time.sleep(0.05)
+
+    def _note_shm(self, force: bool = False) -> None:
+        """Remember the shared-memory segments of the running nodes (to clean up after a
+        node that is killed: Fast DDS cannot remove its own segments then)."""
+        now = time.monotonic()
+        if not force and now - self._shm_t < SHM_REFRESH_S:
+            return
+        self._shm_t = now
+        for name, proc in self.procs.items():
+            if proc.poll() is None:
+                self.shm.setdefault(name, set()).update(fastdds_shm_names(proc.pid))
+
+    def ended(self, name: str) -> bool:
+        """Whether the node logged the end of its stream ('end of stream: ...' or
+        'end of stream (complete|timeout)')."""
+        if name in self._ended:
+            return True
+        pump = self.pumps.get(name)
+        if pump is not None and self.procs[name].poll() is not None:
+            pump.join(timeout=5.0)       # the rest of its output
+        if any(END_LINE.search(line) for line in self.tails.get(name, ())):
+            self._ended.add(name)
+            return True
+        return False
 
     def last_error(self, name: str) -> str:
         lines = [l for l in self.tails.get(name, ()) if l.strip()]
@@ -161,12 +202,20 @@ class Graph:
         return lines[-1].strip() if lines else '(no output)'
 
     def stop(self) -> None:
-        """SIGINT, then SIGTERM, then SIGKILL, each with a grace period."""
+        """SIGINT, then SIGTERM, then SIGKILL, each with a grace period.
+
+        Then the Fast DDS shared-memory segments of the nodes that did not exit by
+        themselves (killed by a signal) are removed, unless another process still uses
+        them.
+        """
+        self._note_shm(force=True)
         for sig, grace in ((signal.SIGINT, STOP_GRACE_S), (signal.SIGTERM, 5.0),
                            (signal.SIGKILL, 5.0)):
             alive = [p for p in self.procs.values() if p.poll() is None]
             if not alive:
                 break
+            if sig == signal.SIGKILL:
+                self._note_shm(force=True)
             for proc in alive:
                 try:
                     proc.send_signal(sig)
@@ -177,6 +226,104 @@ class Graph:
                 time.sleep(0.05)
         for thread in self.threads:
             thread.join(timeout=2.0)
+        killed = set()
+        for name, proc in self.procs.items():
+            code = proc.poll()
+            if code is not None and code < 0 and -code in (signal.SIGKILL, signal.SIGSEGV,
+                                                           signal.SIGABRT, signal.SIGBUS):
+                killed |= self.shm.get(name, set())
+        if killed and all(p.poll() is not None for p in self.procs.values()):
+            self.removed_shm += remove_dead_shm(killed)
+
+
+def exit_text(code: int) -> str:
+    """'exited with status 1' or 'was killed by SIGKILL (exit status -9)'."""
+    if code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f'signal {-code}'
+        return f'was killed by {name} (exit status {code})'
+    return f'exited with status {code}'
+
+
+def fastdds_shm_names(pid: int) -> set[str]:
+    """Fast DDS shared-memory segments (/dev/shm/fastrtps_*) a process maps or has open."""
+    names: set[str] = set()
+    prefix = f'{SHM_DIR}/'
+    try:
+        with open(f'/proc/{pid}/maps') as maps:
+            for line in maps:
+                where = line.find(prefix + 'fastrtps_')
+                if where >= 0:
+                    names.add(line[where + len(prefix):].split()[0])
+        for fd in os.listdir(f'/proc/{pid}/fd'):
+            try:
+                target = os.readlink(f'/proc/{pid}/fd/{fd}')
+            except OSError:
+                continue
+            if target.startswith(prefix + 'fastrtps_'):
+                names.add(target[len(prefix):].split()[0])
+    except OSError:
+        pass
+    return {n[:-3] if n.endswith('_el') else n for n in names}
+
+
+def _mapped_anywhere(names: set[str]) -> set[str]:
+    """Those of the /dev/shm names some live process maps (from /proc/*/maps)."""
+    found: set[str] = set()
+    for entry in os.listdir('/proc'):
+        if entry.isdigit():
+            try:
+                with open(f'/proc/{entry}/maps') as maps:
+                    text = maps.read()
+            except OSError:
+                continue
+            found |= {n for n in names if f'{SHM_DIR}/{n}\n' in text}
+    return found
+
+
+def remove_dead_shm(names) -> list[str]:
+    """Remove Fast DDS segments (and their _el lock and sem mutex) nobody uses any more.
+
+    A segment with an `_el` file is in use while a process holds its flock (Fast DDS'
+    robust locks): it is removed only if that lock can be taken exclusively. A port
+    segment whose `_el` is gone (its listeners exited while a killed process still
+    counted as a user) is removed if no live process maps it. Returns the files removed.
+    """
+    import fcntl
+    removed = []
+
+    def unlink(base: str) -> None:
+        for name in (base, f'{base}_el', f'sem.{base}_mutex'):
+            try:
+                (SHM_DIR / name).unlink()
+                removed.append(name)
+            except OSError:
+                pass
+
+    orphans = set()
+    for base in sorted(set(names)):
+        if '/' in base or not base.startswith('fastrtps_'):
+            continue
+        try:
+            fd = os.open(SHM_DIR / f'{base}_el', os.O_RDWR)
+        except OSError:
+            if (SHM_DIR / base).exists() and base.startswith('fastrtps_port'):
+                orphans.add(base)
+            continue
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                continue                 # in use
+            unlink(base)
+        finally:
+            os.close(fd)
+    if orphans:
+        for base in sorted(orphans - _mapped_anywhere(orphans)):
+            unlink(base)
+    return removed
 
 
 def child_env(domain_id: int | None = None) -> dict[str, str]:
@@ -204,7 +351,7 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
     load_params(params)          # the file is checked here, one line naming file and key
     commands = graph_commands(source, out, params, rate, filter_mode, publish_rate, layout,
                               imu_topic, overwrite, extra=extra)
-    graph = Graph(commands, child_env(), echo)
+    graph = Graph(commands, child_env(), echo, require_end=True)
     graph.start()
     try:
         graph.wait(timeout_s)

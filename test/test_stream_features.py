@@ -99,3 +99,22 @@ def test_lever_arm_and_body_points_stream_as_offline(tmp_path):
     accel_batch = cdr.decode_accel_stamped(read_topic_raw(tmp_path / 'batch',
                                                           '/rollover/points/head/accel')[1])
     np.testing.assert_allclose(accel.linear, accel_batch.linear, rtol=0, atol=1e-6)
+
+
+def test_cfc_too_high_for_the_rate_is_a_clear_failure(tmp_path):
+    """1 kHz data with gyro_cfc 1000: run fails naming the node and the reason, no traceback."""
+    from rollover_kinematics.run import RunError
+    sim = simulate_dolly(DollyScenario(rate_hz=1000.0, duration_s=1.0))
+    stamps = DEFAULT_STAMP_BASE_NS + np.round(sim.t * 1e9).astype(np.int64)
+    bag = tmp_path / 'in'
+    write_rosbag2_mcap(bag, [outputs.imu_topic(outputs.IMU_RAW_TOPIC,
+                                               ImuSamples(stamps, sim.gyro_body, sim.accel_body))])
+    params = tmp_path / 'params.yaml'
+    params.write_text(PARAMS)
+    with pytest.raises(RunError) as info:
+        run_graph(bag, tmp_path / 'out', params, echo=False, timeout_s=120)
+    text = str(info.value)
+    assert 'imu_pipeline' in text or 'imu_conditioner' in text
+    assert 'CFC 1000 needs a sample rate of at least 10000 Hz' in text
+    assert 'Traceback' not in text
+    assert not (tmp_path / 'out').exists()

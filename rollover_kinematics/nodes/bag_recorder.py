@@ -16,7 +16,8 @@ from rclpy.node import Node
 
 from rollover_kinematics.io import cdr, outputs
 from rollover_kinematics.nodes.common import (
-    NodeError, Param, StreamNodeMixin, StreamStats, data_qos, header_stamps, run_main)
+    NodeError, Param, StreamNodeMixin, StreamStats, data_qos, header_stamps, run_main,
+    steady_timer)
 
 NAME = 'bag_recorder'
 WRITE_PERIOD_S = 0.02
@@ -36,7 +37,9 @@ PARAMS = [
     Param('topics', DEFAULT_TOPICS, "topics to record: 'NAME' for the package's topics, or "
                                     "'NAME:pkg/msg/Type'", 'string_array'),
     Param('overwrite', False, 'replace an existing bag'),
-    Param('chunk_size', 2 ** 21, 'MCAP chunk size, bytes'),
+    Param('chunk_size', 2 ** 18, 'MCAP chunk size, bytes (writing a chunk holds up the '
+                                 'receipt of samples for about 2 ms per 100 kB; a killed '
+                                 'recorder loses at most the chunk being filled)'),
     Param('gap_limit_s', 0.0, 'report stamp steps longer than this as gaps (0 = 1.5 x the '
                               'median step)'),
 ]
@@ -93,7 +96,7 @@ class BagRecorder(StreamNodeMixin, Node):
             self.taken[name] = 0
         self.last_log = {name: 0 for name in self.buffers}
         self.ended = False
-        self.timer = self.create_timer(WRITE_PERIOD_S, self._tick)
+        self.timer = steady_timer(self, WRITE_PERIOD_S, self._tick)
         self.get_logger().info(f'recording {", ".join(self.buffers)} -> {v["output"]}')
 
     @staticmethod

@@ -537,3 +537,16 @@ def run_main(prog: str, description: str, specs: Sequence[Param],
                 pass
         rclpy.try_shutdown()
     return code
+
+
+# --------------------------------------------------------------------------- timers
+def steady_timer(node, period_s: float, callback: Callable[[], None]):
+    """A node timer on the steady clock.
+
+    A node's own clock follows /clock when use_sim_time is true (e.g. set for every node
+    by a `/**` parameter file): its timers would then not fire before the first /clock
+    message, which the player only publishes once the graph has started: a deadlock.
+    The stream nodes pace themselves on wall time, so their timers use this.
+    """
+    from rclpy.clock import Clock, ClockType
+    return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))

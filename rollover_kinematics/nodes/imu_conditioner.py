@@ -32,7 +32,8 @@ from rollover_kinematics.io import cdr, outputs
 from rollover_kinematics.io.diagnostics import DATA_QUALITY_TOPIC, diagnostic_array_cdr
 from rollover_kinematics.nodes.common import (
     INITIAL_ORIENTATION_TOPIC, TICK_PERIOD_S, NodeError, Param, StreamNodeMixin, StreamStats,
-    data_qos, latched_qos, publish_rows, raw_publish_fn, reconstruction_param_specs, run_main)
+    data_qos, latched_qos, publish_rows, raw_publish_fn, reconstruction_param_specs, run_main,
+    steady_timer)
 
 NAME = 'imu_conditioner'
 
@@ -114,7 +115,7 @@ class ImuConditioner(StreamNodeMixin, Node):
         self._tracing = self.trace.path is not None
         self.streams = 0
         self._new_stream()
-        self.timer = self.create_timer(TICK_PERIOD_S, self._tick)
+        self.timer = steady_timer(self, TICK_PERIOD_S, self._tick)
         self.get_logger().info(f'{self.in_name} -> {self.out_name}, {self.filter_mode}')
 
     def _new_stream(self) -> None:
@@ -131,6 +132,7 @@ class ImuConditioner(StreamNodeMixin, Node):
         self.bridged_ns = np.empty(0, np.int64)   # stamps of bridged samples not yet sent
         self.findings_sent = 0
         self.quality_sent = False
+        self.failed = False
 
     # ------------------------------------------------------------------ input
     def _on_msg(self, data: bytes) -> None:
@@ -154,6 +156,10 @@ class ImuConditioner(StreamNodeMixin, Node):
             self._finish(state)
 
     def _process(self, force: bool = False) -> None:
+        if self.failed:                       # counted as taken, not processed
+            self.taken[self.in_name] += len(self._rx)
+            self._rx = []
+            return
         if not self._rx or (not force and self.blocked()):
             return
         msgs, self._rx = self._rx, []
@@ -195,11 +201,21 @@ class ImuConditioner(StreamNodeMixin, Node):
             if t_s[-1] <= self.params.bias_window_s[1]:
                 return _empty()
             head, self.head = self.head, None
-            self._make_core(head)
+            try:
+                self._make_core(head)
+            except ValueError as error:     # e.g. a CFC too high for the sample rate
+                self._fail(f'cannot condition {self.in_name}: {error}')
+                return _empty()
             samples = head
         out = self.core.push(samples)
         self._send_q0()
         return out
+
+    def _fail(self, text: str) -> None:
+        """A problem that ends the stream here: reported once, exit status 1."""
+        self.problem(text)
+        self.failed = True
+        self.exit_code = 1
 
     def _send_q0(self) -> None:
         if self.q0_sent or self.core is None or self.core.offsets is None:
@@ -265,7 +281,9 @@ class ImuConditioner(StreamNodeMixin, Node):
         self._process(force=True)
         problem = False
         try:
-            if self.core is None and self.head is not None and len(self.head.stamps_ns) >= 2:
+            if self.failed:
+                problem = True
+            elif self.core is None and self.head is not None and len(self.head.stamps_ns) >= 2:
                 head, self.head = self.head, None
                 self._make_core(head)
                 self.core.push(head)

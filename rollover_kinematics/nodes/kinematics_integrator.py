@@ -23,7 +23,8 @@ from rollover_kinematics.core.pipeline import ImuSamples, KinematicsStream, nomi
 from rollover_kinematics.io import cdr, outputs
 from rollover_kinematics.nodes.common import (
     INITIAL_ORIENTATION_TOPIC, TICK_PERIOD_S, Param, StreamNodeMixin, StreamStats, data_qos,
-    latched_qos, publish_rows, raw_publish_fn, reconstruction_param_specs, run_main)
+    latched_qos, publish_rows, raw_publish_fn, reconstruction_param_specs, run_main,
+    steady_timer)
 
 NAME = 'kinematics_integrator'
 
@@ -83,7 +84,7 @@ class KinematicsIntegratorNode(StreamNodeMixin, Node):
         self.ended = False        # direct mode: the conditioner said end of stream
         self.end_problem = False
         self._new_stream()
-        self.timer = self.create_timer(TICK_PERIOD_S, self._tick)
+        self.timer = steady_timer(self, TICK_PERIOD_S, self._tick)
         self.get_logger().info(f'{"direct hand-off" if direct else self.in_name} -> '
                                f'{", ".join(self.out_names)}')
 

@@ -187,31 +187,6 @@ def test_recorder_closes_a_complete_bag_on_signal_mid_run(sim, tmp_path, sig):
     assert any('summary:' in line for line in graph.tails['bag_recorder'])
 
 
-def test_recorder_alone_closes_a_complete_bag_on_sigterm(tmp_path):
-    out = tmp_path / 'rec'
-    proc = subprocess.Popen(
-        [sys.executable, '-m', 'rollover_kinematics.nodes.bag_recorder', '--ros-args',
-         '-p', f'output:={out}'], env=child_env(), cwd=REPO, stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT, text=True, start_new_session=True)
-    try:
-        deadline = time.monotonic() + 120
-        lines = []
-        for line in proc.stdout:
-            lines.append(line)
-            if 'recording' in line or time.monotonic() > deadline:
-                break
-        assert any('recording' in x for x in lines), ''.join(lines)
-        proc.send_signal(signal.SIGTERM)
-        rest, _ = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 0, rest
-    assert (out / 'metadata.yaml').is_file()
-    assert set(list_topics(out)) >= set(OUTPUT_TOPICS)
-
-
 # --------------------------------------------------------------------------- kill -9
 def test_recorder_kill9_leaves_a_recoverable_partial(sim, tmp_path):
     out = tmp_path / 'out'

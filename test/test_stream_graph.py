@@ -115,7 +115,8 @@ def test_node_help(module):
     assert 'parameters:' in proc.stdout
 
 
-def test_recorder_closes_a_complete_bag_on_sigint(tmp_path):
+@pytest.mark.parametrize('stop', [signal.SIGINT, signal.SIGTERM])
+def test_recorder_closes_a_complete_bag_on_sigint_and_sigterm(tmp_path, stop):
     from rollover_kinematics.run import child_env
     out = tmp_path / 'rec'
     proc = subprocess.Popen(
@@ -130,7 +131,7 @@ def test_recorder_closes_a_complete_bag_on_sigint(tmp_path):
             if 'recording' in line or time.monotonic() > deadline:
                 break
         assert any('recording' in x for x in lines), ''.join(lines)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(stop)
         rest, _ = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:

@@ -160,16 +160,15 @@ class BagRecorder(StreamNodeMixin, Node):
             expected = self.eos_expected.get(name)
             parts.append(stats.text() + (f' of {expected}' if expected is not None else ''))
         lost = sum(max(0, v) for v in self.input_losses().values())
-        return f'received {", ".join(parts)}; lost {lost}; cpu {self.cpu_s():.2f} s'
+        where = self.closed_path or '(not written)'
+        return (f'received {", ".join(parts)}; lost {lost}; cpu {self.cpu_s():.2f} s; '
+                f'bag {where}')
 
     def close(self) -> None:
         try:
             self._close_bag()
         finally:
-            where = self.closed_path or '(not written)'
-            self.say(f'summary: {self._summary()}; bag {where}'
-                                   + (f'; problems: {self.problems}' if self.problems else ''))
-            super().close()
+            super().close()   # the summary line
 
 
 def main(argv=None) -> int:

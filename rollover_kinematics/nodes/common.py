@@ -362,6 +362,34 @@ class StreamNodeMixin:
         return {t: n - self.taken.get(t, 0) for t, n in self.eos_expected.items()
                 if self.taken.get(t, 0) != n}
 
+    def lost_input(self) -> bool:
+        """Report samples announced upstream but not received; True if there are any."""
+        losses = self.input_losses()
+        if losses:
+            self.problem(f'lost input samples: {losses} (expected {self.eos_expected}, '
+                         f'received {self.taken})')
+        return bool(losses)
+
+    def end_stream(self, counts: dict[str, int], problem: bool, state: str,
+                   publishers: Iterable) -> None:
+        """Announce the end of this node's stream with its counts, wait until `publishers`
+        are acknowledged, log the summary; then exit (exit_at_end) or get ready for the
+        next stream (the node's `_new_stream`)."""
+        self.publish_eos(counts, problem)
+        self.wait_acked(publishers, self.end_timeout_s)
+        if self.exit_at_end:
+            self.wait_acked([self._eos_pub], 2.0)   # readers of exited nodes never ack
+        self.report_progress(force=True)
+        self.get_logger().info(f'end of stream ({state}): {self._summary()}')
+        if problem:
+            self.exit_code = 1
+        if self.exit_at_end:
+            self.done = True
+            self.timer.cancel()
+        else:
+            self.reset_stream()
+            self._new_stream()
+
     def reset_stream(self) -> None:
         self.eos_expected = {}
         self.eos_time = None
@@ -435,7 +463,11 @@ class StreamNodeMixin:
         return t.user + t.system
 
     def close(self) -> None:
-        """Called once by main() on the way out (also after SIGINT/SIGTERM)."""
+        """Called once by main() on the way out (also after SIGINT/SIGTERM): the node's
+        summary line (its `_summary()`, if it has one) and the trace."""
+        if hasattr(self, '_summary'):
+            self.say(f'summary: {self._summary()}'
+                     + (f'; problems: {self.problems}' if self.problems else ''))
         self.trace.dump()
 
     def wait_acked(self, publishers: Iterable, timeout_s: float = 5.0) -> None:

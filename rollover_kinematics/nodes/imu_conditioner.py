@@ -298,30 +298,13 @@ class ImuConditioner(StreamNodeMixin, Node):
             problem = True
         if self.problems_seen:          # what offline would have refused
             problem = True
-        losses = self.input_losses()
-        if losses:
-            self.problem(f'lost input samples: {losses} (expected {self.eos_expected}, '
-                         f'received {self.taken})')
-            problem = True
+        problem = self.lost_input() or problem
         counts = {self.out_name: self.sent[self.out_name], self.q0_name: int(self.q0_sent),
                   self.quality_pub.topic_name: int(self.quality_sent)}
-        self.publish_eos(counts, problem)
         if self.handoff is not None:
             self.handoff.end(problem)          # the integrator finishes right away
-        self.wait_acked([self.pub, self.q0_pub], self.end_timeout_s)
-        if self.exit_at_end:
-            self.wait_acked([self._eos_pub], 2.0)   # readers of exited nodes never ack
-        self.report_progress(force=True)
-        self.get_logger().info(f'end of stream ({state}): {self._summary()}')
-        if problem:
-            self.exit_code = 1
         self.streams += 1
-        if self.exit_at_end:
-            self.done = True
-            self.timer.cancel()
-        else:
-            self.reset_stream()
-            self._new_stream()
+        self.end_stream(counts, problem, state, [self.pub, self.q0_pub, self.quality_pub])
 
     def _summary(self) -> str:
         expected = self.eos_expected.get(self.in_name)
@@ -329,11 +312,6 @@ class ImuConditioner(StreamNodeMixin, Node):
         return (f'{self.rx_stats.text()}{exp} on {self.in_name}, {self.tx_stats.text()} on '
                 f'{self.out_name}, lost {sum(self.input_losses().values())}, '
                 f'cpu {self.cpu_s():.2f} s')
-
-    def close(self) -> None:
-        self.say(f'summary: {self._summary()}'
-                               + (f'; problems: {self.problems}' if self.problems else ''))
-        super().close()
 
 
 def main(argv=None) -> int:

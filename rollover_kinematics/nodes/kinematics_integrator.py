@@ -228,25 +228,8 @@ class KinematicsIntegratorNode(StreamNodeMixin, Node):
         elif self.core is not None:
             self._integrate(ImuSamples(np.empty(0, np.int64), np.empty((0, 3)),
                                        np.empty((0, 3))), np.empty(0, bool), final=True)
-        losses = self.input_losses()
-        if losses:
-            self.problem(f'lost input samples: {losses} (expected {self.eos_expected}, '
-                         f'received {self.taken})')
-            problem = True
-        self.publish_eos({n: self.sent[n] for n in self.out_names}, problem)
-        self.wait_acked(self.pubs, self.end_timeout_s)
-        if self.exit_at_end:
-            self.wait_acked([self._eos_pub], 2.0)   # readers of exited nodes never ack
-        self.report_progress(force=True)
-        self.get_logger().info(f'end of stream ({state}): {self._summary()}')
-        if problem:
-            self.exit_code = 1
-        if self.exit_at_end:
-            self.done = True
-            self.timer.cancel()
-        else:
-            self.reset_stream()
-            self._new_stream()
+        problem = self.lost_input() or problem
+        self.end_stream({n: self.sent[n] for n in self.out_names}, problem, state, self.pubs)
 
     def _summary(self) -> str:
         expected = self.eos_expected.get(self.in_name)
@@ -254,11 +237,6 @@ class KinematicsIntegratorNode(StreamNodeMixin, Node):
         return (f'{self.rx_stats.text()}{exp} on {self.in_name}, {self.tx_stats.text()} on each '
                 f'of {len(self.out_names)} topics (every {max(self.decimate, 1)}.), lost '
                 f'{sum(self.input_losses().values())}, cpu {self.cpu_s():.2f} s')
-
-    def close(self) -> None:
-        self.say(f'summary: {self._summary()}'
-                               + (f'; problems: {self.problems}' if self.problems else ''))
-        super().close()
 
 
 def main(argv=None) -> int:

@@ -49,7 +49,11 @@ def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
                           env=_env(), capture_output=True, text=True, timeout=timeout)
 
 
+POLL_S = 0.02   # how often wait_for checks its condition
+
+
 def wait_for(condition, timeout: float, what: str, poll=None):
+    """Wait until `condition()` is true (checked every POLL_S), failing after `timeout`."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         value = condition()
@@ -57,7 +61,7 @@ def wait_for(condition, timeout: float, what: str, poll=None):
             return value
         if poll is not None:
             poll()
-        time.sleep(0.02)
+        time.sleep(POLL_S)
     pytest.fail(f'timed out after {timeout} s waiting for {what}')
 
 

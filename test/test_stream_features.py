@@ -118,3 +118,26 @@ def test_cfc_too_high_for_the_rate_is_a_clear_failure(tmp_path):
     assert 'CFC 1000 needs a sample rate of at least 10000 Hz' in text
     assert 'Traceback' not in text
     assert not (tmp_path / 'out').exists()
+
+
+def test_topics_are_remapped_the_ros_way(tmp_path):
+    """-r on the player and the conditioner moves the input to /my_imu/data, -r on the
+    integrator moves /rollover/odometry; counts follow the resolved names."""
+    sim = simulate_dolly(DollyScenario(duration_s=0.6))
+    stamps = DEFAULT_STAMP_BASE_NS + np.round(sim.t * 1e9).astype(np.int64)
+    bag = tmp_path / 'in'
+    write_rosbag2_mcap(bag, [outputs.imu_topic(outputs.IMU_RAW_TOPIC,
+                                               ImuSamples(stamps, sim.gyro_body, sim.accel_body))])
+    params = tmp_path / 'params.yaml'
+    params.write_text(PARAMS)
+    remap_in = ['-r', '/imu/data_raw:=/my_imu/data']
+    record = ['-p', 'topics:=["/vehicle/odometry:nav_msgs/msg/Odometry", "/my_imu/data:'
+                    'sensor_msgs/msg/Imu", "/rollover/euler"]']
+    out = run_graph(bag, tmp_path / 'out', params, layout='separate', echo=False,
+                    extra={'bag_player': remap_in, 'imu_conditioner': remap_in,
+                           'kinematics_integrator': ['-r', '/rollover/odometry:=/vehicle/odometry'],
+                           'bag_recorder': record})
+    topics = list_topics(out)
+    assert topics['/vehicle/odometry'] == (cdr.ODOMETRY, sim.t.size)
+    assert topics['/my_imu/data'] == (cdr.IMU, sim.t.size)      # the player's remapped output
+    assert topics['/rollover/euler'][1] == sim.t.size

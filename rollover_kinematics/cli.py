@@ -107,7 +107,10 @@ def reconstruct_bag(source: Path, out: Path, params_file: Path | None, imu_topic
     progress = Progress([('reading parameters', 0.05), ('reading IMU', 0.2),
                          ('reconstructing', 0.3), ('encoding', 0.1), ('writing', 0.35)], quiet)
     progress.start()
-    params, _ = load_params(params_file)
+    params, node_values = load_params(params_file)
+    if node_values:
+        print(f"note: {params_file}: {', '.join(sorted(node_values))} only affect the streaming "
+              f'nodes; reconstruct ignores them', file=sys.stderr)
     progress.advance()
     series = read_imu(source, imu_topic)
     if series.frame_id not in ('base_link', ''):

@@ -341,40 +341,68 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
               layout: str = 'composed', imu_topic: str = '/imu/data_raw',
               overwrite: bool = False, timeout_s: float = 600.0, echo: bool = True,
               extra: dict[str, list[str]] | None = None) -> Path:
-    """Run the graph from bag `source` to bag `out`; RunError if anything fails."""
+    """Run the graph from bag `source` to bag `out`; RunError if anything fails.
+
+    The recorder writes into a staging folder beside `out`; only a run that ends well
+    puts its bag at `out` (replacing a previous one with `overwrite`), so a failed run
+    leaves a previous output as it was.
+    """
+    import shutil
+    import tempfile
+
     from rollover_kinematics.io.params import load_params
     source, out = Path(source), Path(out)
     if not source.exists():
         raise RunError(f'{source}: input bag does not exist', 2)
     if out.exists() and not overwrite:
         raise RunError(f'{out}: output exists (use --force)', 2)
+    if out.exists() and not ((out / 'metadata.yaml').is_file() or not any(out.iterdir())):
+        raise RunError(f'{out}: exists and is not a rosbag2 bag: not replacing it', 2)
     load_params(params)          # the file is checked here, one line naming file and key
-    commands = graph_commands(source, out, params, rate, filter_mode, publish_rate, layout,
-                              imu_topic, overwrite, extra=extra)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f'.{out.name}.run-', dir=out.parent))
+    except OSError as error:
+        raise RunError(f'{out}: cannot write there: {error.strerror or error}', 2) from None
+    recorded = staging / out.name
+    commands = graph_commands(source, recorded, params, rate, filter_mode, publish_rate,
+                              layout, imu_topic, False, extra=extra)
     graph = Graph(commands, child_env(), echo, require_end=True)
     graph.start()
     try:
         graph.wait(timeout_s)
+        if not (recorded / 'metadata.yaml').is_file():
+            raise RunError(f'{out}: the recorder exited but no complete bag is there')
     except BaseException as error:
         graph.stop()
+        notes = []
         # The recorder closes a valid bag when it is stopped; a failed run's output is
-        # not the stream's result, so it is moved aside rather than left at `out`.
-        if out.exists() and (out / 'metadata.yaml').is_file():
-            aside = _move_aside(out)
-            if isinstance(error, RunError):
-                error.args = (f'{error.args[0]} (incomplete output moved to {aside})',)
+        # not the stream's result, so it goes to OUT.incomplete, not to `out`.
+        if (recorded / 'metadata.yaml').is_file():
+            notes.append(f'incomplete output moved to {_move_aside(recorded, out)}')
+        partials = sorted(staging.glob(f'{out.name}.partial-*'))
+        if partials:
+            notes.append(f'a killed recorder left {partials[-1]}: '
+                         f'`rollover-kinematics recover {partials[-1]}` makes it readable')
+        else:
+            shutil.rmtree(staging, ignore_errors=True)
+        if isinstance(error, RunError) and notes:
+            error.args = (f"{error.args[0]} ({'; '.join(notes)})",)
         raise
-    if not (out / 'metadata.yaml').is_file():
-        raise RunError(f'{out}: the recorder exited but no complete bag is there')
+    if out.exists():
+        shutil.rmtree(out)           # checked above: a previous bag (or an empty folder)
+    recorded.rename(out)
+    shutil.rmtree(staging, ignore_errors=True)
     return out
 
 
-def _move_aside(out: Path) -> Path:
+def _move_aside(recorded: Path, out: Path) -> Path:
+    """Move a bag that a failed run recorded to OUT.incomplete (replacing an older one)."""
     import shutil
     aside = out.with_name(out.name + '.incomplete')
     if aside.exists():
         shutil.rmtree(aside)
-    out.rename(aside)
+    recorded.rename(aside)
     return aside
 
 

@@ -191,3 +191,29 @@ def test_export_errors(bags, tmp_path, capsys):
     assert cli.main(['export', str(rec), '--format', 'csv', '-o',
                      str(tmp_path / 'no' / 'dir.csv')]) == 2
     assert [p.name for p in tmp_path.iterdir()] == ['x.csv']   # no partial files left
+
+
+def test_a_cut_recording_is_exported_at_the_stamps_all_topics_have(tmp_path, capsys):
+    """A recorder killed mid-run leaves topics of different lengths (each its last chunk)."""
+    from rollover_kinematics.io.bag import list_topics, read_topic_raw
+    from rollover_kinematics.io.cdr import CdrBlock
+    from rollover_kinematics.io.mcap_writer import TopicArrays, write_rosbag2_mcap
+    sim, rec = tmp_path / 'sim', tmp_path / 'rec'
+    cli.simulate_bag(sim, 10000.0, 1.0, 'none', 0)
+    cli.reconstruct_bag(sim, rec, default_config_path('j2114_dolly.yaml'), '/imu/data_raw',
+                        quiet=True)
+    cut = {'/rollover/odometry': 9000, '/rollover/accel': 7000, '/rollover/accel_body': 8000,
+           '/rollover/euler': 10001}
+    topics = []
+    for topic, (msgtype, _) in list_topics(rec).items():
+        log, payloads, _ = read_topic_raw(rec, topic)
+        n = cut.get(topic, len(payloads))
+        topics.append(TopicArrays(topic, msgtype, log[:n], CdrBlock.from_messages(payloads[:n])))
+    write_rosbag2_mcap(tmp_path / 'cut', topics)
+    from rollover_kinematics.io.exporters import read_results
+    series = read_results(tmp_path / "cut")
+    full = read_results(rec)
+    assert series.stamps_ns.size == 7000
+    np.testing.assert_array_equal(series.stamps_ns, full.stamps_ns[:7000])
+    np.testing.assert_array_equal(series.position_world, full.position_world[:7000])
+    assert 'using the 7000 stamps all of them have' in capsys.readouterr().err

@@ -129,12 +129,13 @@ def _errors_against_estimate(result, estimate, window_s):
 
 
 def test_reconstruction_from_the_still_period(estimate):
-    """Import from 2.0 s, bias window 2.27-2.47 s (the quietest 0.2 s of the hand-held
-    'still' period; longer windows fail the core's motion check), level mode."""
-    window = (0.27, 0.47)
-    result = _reconstruct(2.0, window)
+    """Import from 2.27 s, bias window its first 0.2 s (the quietest 0.2 s of the hand-held
+    'still' period; longer windows fail the core's motion check, and a window after the
+    first sample fails the check that the attitude holds until then), level mode."""
+    window = (0.0, 0.2)
+    result = _reconstruct(2.27, window)
     t_est, tilt, full = _errors_against_estimate(result, estimate, window)
-    still = (t_est >= 2.0) & (t_est < 2.9)
+    still = (t_est >= 2.27) & (t_est < 2.9)
     drop = (t_est >= 3.07) & (t_est < 3.42)
     print(f'\nstill: tilt error max {tilt[still].max():.2f} deg, yaw-aligned '
           f'{full[still].max():.2f} deg; drop: tilt max {tilt[drop].max():.2f}, mean '
@@ -142,7 +143,7 @@ def test_reconstruction_from_the_still_period(estimate):
     assert tilt[still].max() < 4.0 and full[still].max() < 4.5
     assert tilt[drop].max() < 7.0 and full[drop].max() < 8.0
     # the gap: the core's own bridging gives the same kinematics as the import's
-    unbridged = _reconstruct(2.0, window, resample_gaps=False)
+    unbridged = _reconstruct(2.27, window, resample_gaps=False)
     assert len(unbridged.quality.gaps) == 1
     stamps = result.kinematics.stamps_ns
     keep = np.isin(stamps, unbridged.kinematics.stamps_ns)

@@ -84,3 +84,16 @@ def test_bias_window_outside_the_data_is_an_error():
         offsets.estimate_offsets(t, samples.gyro, samples.accel, (0.2, 0.9))
     with pytest.raises(offsets.OffsetError, match='holds 5 samples'):
         offsets.estimate_offsets(t, samples.gyro, samples.accel, (0.1, 0.1004))
+
+
+def test_a_turn_before_a_later_bias_window_is_an_error():
+    """The initial attitude is the first sample's: a window after a turn would misplace it."""
+    samples = static_tilt_samples(roll_deg=0.0, gyro_bias=(0, 0, 0), accel_bias=(0, 0, 0))
+    t = (samples.stamps_ns - samples.stamps_ns[0]) * 1e-9
+    gyro = samples.gyro.copy()
+    gyro[(t > 0.1) & (t < 0.2), 0] = np.radians(30.0)      # 3 deg of roll before 0.5 s
+    with pytest.raises(offsets.OffsetError, match=r'turns by up to 3 deg between the first '
+                                                  r'sample and the bias window \[0.5, 0.8\]'):
+        offsets.estimate_offsets(t, gyro, samples.accel, (0.5, 0.8))
+    gyro[(t > 0.1) & (t < 0.2), 0] = np.radians(5.0)       # 0.5 deg: accepted
+    offsets.estimate_offsets(t, gyro, samples.accel, (0.5, 0.8))

@@ -66,7 +66,9 @@ def wait_for(condition, timeout: float, what: str, poll=None):
 
 
 def _partials(out: Path) -> list[Path]:
-    return sorted(out.parent.glob(f'{out.name}.partial-*'))
+    """The recorder's partial folders: beside `out`, or in run's staging folder."""
+    return sorted(list(out.parent.glob(f'{out.name}.partial-*'))
+                  + list(out.parent.glob(f'.{out.name}.run-*/{out.name}.partial-*')))
 
 
 def _partial_size(out: Path) -> int:

@@ -141,3 +141,21 @@ def test_topics_are_remapped_the_ros_way(tmp_path):
     assert topics['/vehicle/odometry'] == (cdr.ODOMETRY, sim.t.size)
     assert topics['/my_imu/data'] == (cdr.IMU, sim.t.size)      # the player's remapped output
     assert topics['/rollover/euler'][1] == sim.t.size
+
+
+def test_a_failed_forced_run_keeps_the_previous_output(tmp_path):
+    from rollover_kinematics.run import RunError
+    sim = simulate_dolly(DollyScenario(duration_s=0.6))
+    stamps = DEFAULT_STAMP_BASE_NS + np.round(sim.t * 1e9).astype(np.int64)
+    bag = tmp_path / 'in'
+    write_rosbag2_mcap(bag, [outputs.imu_topic(outputs.IMU_RAW_TOPIC,
+                                               ImuSamples(stamps, sim.gyro_body, sim.accel_body))])
+    params = tmp_path / 'params.yaml'
+    params.write_text(PARAMS)
+    out = run_graph(bag, tmp_path / 'out', params, echo=False)
+    before = (out / 'metadata.yaml').read_bytes()
+    with pytest.raises(RunError, match='/imu/nope'):
+        run_graph(bag, out, params, imu_topic='/imu/nope', overwrite=True, echo=False,
+                  timeout_s=120)
+    assert (out / 'metadata.yaml').read_bytes() == before
+    assert list_topics(out)[outputs.ODOMETRY_TOPIC][1] == sim.t.size

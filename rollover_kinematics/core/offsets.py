@@ -21,6 +21,7 @@ ORIENTATION_MODES = ('fixed', 'level')
 MIN_WINDOW_SAMPLES = 10
 MAX_WINDOW_GYRO_STD = 0.05    # rad/s: std of |rate| inside the window above this is motion
 MAX_WINDOW_ACCEL_STD = 0.5    # m/s^2: the same for |specific force|
+MAX_TURN_BEFORE_WINDOW_DEG = 1.0   # the initial attitude holds from the first sample
 
 
 class OffsetError(ValueError):
@@ -67,6 +68,27 @@ def check_quiet(gyro_window: np.ndarray, accel_window: np.ndarray,
             f'choose a quiet window before the event')
 
 
+def check_still_before(t_s: np.ndarray, gyro: np.ndarray, gyro_bias: np.ndarray,
+                       window_s: tuple[float, float]) -> None:
+    """Raise OffsetError if the body turns before a window that starts after the first
+    sample: the initial attitude (fixed or level) is the attitude at the first sample.
+
+    The turn is bounded by the integral of |rate - bias| from the first sample to the
+    window's start, in deg.
+    """
+    elapsed = np.asarray(t_s, dtype=float) - float(t_s[0])
+    before = elapsed <= window_s[0]
+    if before.sum() < 2:
+        return
+    rate = np.linalg.norm(gyro[before] - gyro_bias, axis=1)
+    turn_deg = math.degrees(float(np.sum(0.5 * (rate[1:] + rate[:-1]) * np.diff(elapsed[before]))))
+    if turn_deg > MAX_TURN_BEFORE_WINDOW_DEG:
+        raise OffsetError(
+            f'the body turns by up to {turn_deg:.3g} deg between the first sample and the bias '
+            f'window {list(window_s)}; the initial attitude applies at the first sample: start '
+            f'the record at the quiet part (import --start) or move the window to the start')
+
+
 def level_rpy(mean_specific_force: np.ndarray) -> tuple[float, float, float]:
     """Roll, pitch (rad) of a body at rest reading `mean_specific_force` (m/s^2); yaw 0.
 
@@ -88,6 +110,7 @@ def estimate_offsets(t_s: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     gyro_window = np.asarray(gyro, dtype=float)[mask]
     accel_window = np.asarray(accel, dtype=float)[mask]
     check_quiet(gyro_window, accel_window, window_s)
+    check_still_before(t_s, np.asarray(gyro, dtype=float), gyro_window.mean(axis=0), window_s)
     accel_mean = accel_window.mean(axis=0)
     if mode == 'fixed':
         roll, pitch, yaw = np.radians(np.asarray(initial_rpy_deg, dtype=float))

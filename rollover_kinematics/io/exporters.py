@@ -140,15 +140,10 @@ def read_results(bag: Path | str) -> ResultSeries:
     _frame(odom.child_frame_id, outputs.BASE_FRAME, f'{bag} {outputs.ODOMETRY_TOPIC} child')
     _frame(acc.frame_id, outputs.WORLD_FRAME, f'{bag} {outputs.ACCEL_TOPIC}')
     _frame(acc_b.frame_id, outputs.BASE_FRAME, f'{bag} {outputs.ACCEL_BODY_TOPIC}')
-    stamps = odom.stamps_ns
-    if stamps.size == 0:
+    if odom.stamps_ns.size == 0:
         raise ExportError(f'{bag}: {outputs.ODOMETRY_TOPIC} has no messages')
-    for topic, other in ((outputs.ACCEL_TOPIC, acc), (outputs.ACCEL_BODY_TOPIC, acc_b),
-                         (outputs.EULER_TOPIC, euler)):
-        if other.stamps_ns.shape != stamps.shape or np.any(other.stamps_ns != stamps):
-            raise ExportError(f'{bag}: the stamps of {topic} differ from those of '
-                              f'{outputs.ODOMETRY_TOPIC} ({other.stamps_ns.size} vs '
-                              f'{stamps.size} messages)')
+    odom, acc, acc_b, euler = _common_stamps(bag, odom, acc, acc_b, euler)
+    stamps = odom.stamps_ns
     if np.any(np.diff(stamps) <= 0):
         raise ExportError(f'{bag}: {outputs.ODOMETRY_TOPIC} stamps are not increasing')
     specific_force = None
@@ -164,6 +159,32 @@ def read_results(bag: Path | str) -> ResultSeries:
         accel_world=acc.linear, accel_base=acc_b.linear, gyro_base=odom.angular,
         alpha_base=acc_b.angular, alpha_world=acc.angular,
         specific_force_base=specific_force, points=points)
+
+
+def _common_stamps(bag, odom, acc, acc_b, euler):
+    """The four CG topics reduced to the stamps they all have.
+
+    A complete reconstruction has the same stamps on each; a bag recovered after its
+    recorder was killed ends at different samples per topic (each topic's last chunk): it
+    is cut to the samples every topic has, and that is said on stderr.
+    """
+    records = (odom, acc, acc_b, euler)
+    common = records[0].stamps_ns
+    for record in records[1:]:
+        common = np.intersect1d(common, record.stamps_ns)
+    if all(r.stamps_ns.size == common.size for r in records):
+        return records
+    if common.size == 0:
+        raise ExportError(f'{bag}: the CG topics share no stamps')
+    import sys
+    counts = ', '.join(str(r.stamps_ns.size) for r in records)
+    print(f'note: {bag}: the CG topics hold {counts} messages (odometry, accel, accel_body, '
+          f'euler; a cut or recovered recording?): using the {common.size} stamps all of '
+          f'them have', file=sys.stderr)
+    return tuple(type(r)(*(field[np.isin(r.stamps_ns, common)]
+                           if isinstance(field, np.ndarray) and field.shape[:1] == r.stamps_ns.shape
+                           else field for field in r))
+                 for r in records)
 
 
 def _read_points(bag, topics: dict, stamps: np.ndarray) -> tuple[PointSeries, ...]:
@@ -187,6 +208,13 @@ def _read_points(bag, topics: dict, stamps: np.ndarray) -> tuple[PointSeries, ..
                 acc = cdr.decode_accel_stamped(read_topic_raw(bag, accel_topic)[1])
         except cdr.CdrError as err:
             raise ExportError(f'{bag}: cannot decode {topic}: {err}') from None
+        keep = np.isin(odom.stamps_ns, stamps)            # a cut recording: as the CG's
+        odom = type(odom)(*(f[keep] if isinstance(f, np.ndarray) and f.shape[:1] == keep.shape
+                            else f for f in odom))
+        if acc is not None:
+            keep = np.isin(acc.stamps_ns, stamps)
+            acc = type(acc)(*(f[keep] if isinstance(f, np.ndarray) and f.shape[:1] == keep.shape
+                              else f for f in acc))
         if odom.stamps_ns.shape != stamps.shape or np.any(odom.stamps_ns != stamps):
             raise ExportError(f'{bag}: the stamps of {topic} differ from those of the CG')
         _frame(odom.frame_id, 'world', f'{bag} {topic} header')

@@ -447,7 +447,7 @@ class Rosbag2McapWriter:
         if not (path.exists() or path.is_symlink()):
             return
         if not self.overwrite:
-            msg = f'{path} exists already, not overwriting (pass overwrite=True).'
+            msg = f'{path} exists already, not overwriting (use --force).'
             raise McapWriterError(msg)
         if not path.is_dir() or path.is_symlink():
             msg = f'Refusing to overwrite {path}: not a directory.'

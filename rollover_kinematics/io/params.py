@@ -113,7 +113,10 @@ def read_param_sections(path: Path) -> dict[str, dict[str, Any]]:
     except OSError as error:
         raise ParamError(f'{path}: cannot read parameter file: {error.strerror}') from None
     except yaml.YAMLError as error:
-        raise ParamError(f'{path}: not valid YAML: {error}') from None
+        where = getattr(error, 'problem_mark', None)
+        line = f' at line {where.line + 1}, column {where.column + 1}' if where else ''
+        problem = getattr(error, 'problem', None) or str(error).splitlines()[0]
+        raise ParamError(f'{path}: not valid YAML{line}: {problem}') from None
     if not isinstance(document, dict) or not document:
         raise ParamError(f'{path}: expected a mapping of node names (or "/**") to '
                          f'"ros__parameters"')

@@ -580,5 +580,17 @@ def steady_timer(node, period_s: float, callback: Callable[[], None]):
     message, which the player only publishes once the graph has started: a deadlock.
     The stream nodes pace themselves on wall time, so their timers use this.
     """
+    import rclpy
     from rclpy.clock import Clock, ClockType
-    return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def tick() -> None:
+        # SIGINT/SIGTERM (or run stopping the graph) shut the context down between ticks:
+        # then publishing fails; that is the way out, not an error to print a traceback for
+        if not rclpy.ok(context=node.context):
+            return
+        try:
+            callback()
+        except Exception:  # noqa: BLE001
+            if rclpy.ok(context=node.context):
+                raise
+    return node.create_timer(period_s, tick, clock=Clock(clock_type=ClockType.STEADY_TIME))

@@ -90,7 +90,7 @@ def test_a_turn_before_a_later_bias_window_is_an_error():
     """The initial attitude is the first sample's: a window after a turn would misplace it."""
     samples = static_tilt_samples(roll_deg=0.0, gyro_bias=(0, 0, 0), accel_bias=(0, 0, 0))
     t = (samples.stamps_ns - samples.stamps_ns[0]) * 1e-9
-    gyro = samples.gyro.copy()
+    gyro = samples.gyro.astype(float)
     gyro[(t > 0.1) & (t < 0.2), 0] = np.radians(30.0)      # 3 deg of roll before 0.5 s
     with pytest.raises(offsets.OffsetError, match=r'turns by up to 3 deg between the first '
                                                   r'sample and the bias window \[0.5, 0.8\]'):

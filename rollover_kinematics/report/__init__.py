@@ -182,7 +182,8 @@ def write_report(bag, out_dir, *, truth_bag=None, overwrite: bool = False,
             'with and without gravity removal (without: /rollover/imu_filtered specific force '
             'rotated to world)')
         add(fg.filmstrip(data, tmp, filmstrip_step_s), 'attitude filmstrip: the vehicle as a '
-            'box at key times, seen from behind; roof red, front amber, floor and wheels dark')
+            'box at key times, seen from behind the initial heading; roof red, floor and wheels '
+            'dark, sides blue')
         add(fg.truth_errors(data, tmp), 'errors against truth: attitude (deg) and CG '
             'displacement (m)')
         add(fg.validation(data, tmp, bag), "validation as in the paper (section 4.1): the "

@@ -260,7 +260,7 @@ def validation(data: ReportData, out_dir: Path, bag) -> str | None:
         axs[i].plot(t[ts], integrated.vector[ts, i], color='k', lw=0.9, linestyle=(0, (4, 3)),
                     label="second accelerometer's own double integral")
         axs[i].set_ylabel(f'{axis} (m)')
-    axs[0].legend(loc='upper left', fontsize='small')
+        axs[i].legend(loc='upper left', fontsize='small')
     norm = np.linalg.norm(difference, axis=1)
     axs[3].plot(t[ts], norm[ts], color='tab:red', lw=1.3,
                 label=f'|difference| (max {norm.max():.3g} m)')
@@ -358,8 +358,11 @@ def filmstrip(data: ReportData, out_dir: Path, step_s: float = 0.25) -> str:
         ax.view_init(elev=VIEW_ELEV_DEG, azim=180.0)
         ax.set_axis_off()
         roll = np.degrees(np.unwrap(s.rpy[: i + 1, 0])[-1])
-        ax.set_title(f't = {s.t[i]:.2f} s\nroll {roll:.0f} deg, z {p[2]:+.2f} m', fontsize=8)
-    _title(fig, data, 'Attitude filmstrip, seen from behind the vehicle (travel to the right '
-                      'for the dolly): roof red, front amber, floor and wheels dark; '
-                      'dashed: horizontal at the CG height of t = 0', width=26 * ncols)
+        pitch, yaw = np.degrees(s.rpy[i, 1:])
+        ax.set_title(f't = {s.t[i]:.2f} s, z {p[2]:+.2f} m\nroll {roll:.0f}, pitch {pitch:.0f}, '
+                     f'yaw {yaw:.0f} deg', fontsize=8)
+    _title(fig, data, 'Attitude filmstrip, seen from behind the initial heading: rear grey, '
+                      'roof red, floor and wheels dark, right side blue, left side light blue, '
+                      'front amber; dashed: horizontal at the CG height of t = 0',
+           width=26 * ncols)
     return _save(fig, out_dir, 'attitude_filmstrip.png')

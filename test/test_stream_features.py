@@ -25,6 +25,19 @@ PARAMS = """/**:
 """
 
 
+def sim_bag(tmp_path, duration_s=0.6, rate_hz=10000.0, extra_params=''):
+    """A simulated rollover's IMU topic as a bag, the dolly params file; (sim, bag, params)."""
+    sim = simulate_dolly(DollyScenario(rate_hz=rate_hz, duration_s=duration_s))
+    stamps = DEFAULT_STAMP_BASE_NS + np.round(sim.t * 1e9).astype(np.int64)
+    bag = tmp_path / 'in'
+    write_rosbag2_mcap(bag, [outputs.imu_topic(outputs.IMU_RAW_TOPIC,
+                                               ImuSamples(stamps, sim.gyro_body, sim.accel_body))])
+    params = tmp_path / 'params.yaml'
+    params.write_text(PARAMS + extra_params)
+    return sim, bag, params
+    return sim, bag, params
+
+
 @pytest.fixture(scope='module')
 def damaged_bag(tmp_path_factory):
     """1 s of the simulated rollover with 8 ms dropped during the roll and a NaN."""
@@ -74,15 +87,10 @@ def test_gap_and_nan_are_bridged_as_offline(tmp_path, damaged_bag, layout):
 
 
 def test_lever_arm_and_body_points_stream_as_offline(tmp_path):
-    sim = simulate_dolly(DollyScenario(duration_s=1.0))
-    bag = tmp_path / 'in'
-    stamps = DEFAULT_STAMP_BASE_NS + np.round(sim.t * 1e9).astype(np.int64)
-    write_rosbag2_mcap(bag, [outputs.imu_topic(outputs.IMU_RAW_TOPIC,
-                                               ImuSamples(stamps, sim.gyro_body, sim.accel_body))])
-    params = tmp_path / 'params.yaml'
-    params.write_text(PARAMS + '    imu_position_base: [0.3, -0.2, 0.1]\n'
-                               '    point_names: [head]\n'
-                               '    point_positions_base: [0.4, -0.35, 0.6]\n')
+    sim, bag, params = sim_bag(tmp_path, duration_s=1.0,
+                               extra_params='    imu_position_base: [0.3, -0.2, 0.1]\n'
+                                            '    point_names: [head]\n'
+                                            '    point_positions_base: [0.4, -0.35, 0.6]\n')
     reconstruct_bag(bag, tmp_path / 'batch', params, outputs.IMU_RAW_TOPIC, quiet=True)
     point_topics = ['/rollover/points/head/odometry:nav_msgs/msg/Odometry',
                     '/rollover/points/head/accel:geometry_msgs/msg/AccelStamped']
@@ -104,13 +112,7 @@ def test_lever_arm_and_body_points_stream_as_offline(tmp_path):
 def test_cfc_too_high_for_the_rate_is_a_clear_failure(tmp_path):
     """1 kHz data with gyro_cfc 1000: run fails naming the node and the reason, no traceback."""
     from rollover_kinematics.run import RunError
-    sim = simulate_dolly(DollyScenario(rate_hz=1000.0, duration_s=1.0))
-    stamps = DEFAULT_STAMP_BASE_NS + np.round(sim.t * 1e9).astype(np.int64)
-    bag = tmp_path / 'in'
-    write_rosbag2_mcap(bag, [outputs.imu_topic(outputs.IMU_RAW_TOPIC,
-                                               ImuSamples(stamps, sim.gyro_body, sim.accel_body))])
-    params = tmp_path / 'params.yaml'
-    params.write_text(PARAMS)
+    sim, bag, params = sim_bag(tmp_path, rate_hz=1000.0, duration_s=1.0)
     with pytest.raises(RunError) as info:
         run_graph(bag, tmp_path / 'out', params, echo=False, timeout_s=120)
     text = str(info.value)
@@ -123,13 +125,7 @@ def test_cfc_too_high_for_the_rate_is_a_clear_failure(tmp_path):
 def test_topics_are_remapped_the_ros_way(tmp_path):
     """-r on the player and the conditioner moves the input to /my_imu/data, -r on the
     integrator moves /rollover/odometry; counts follow the resolved names."""
-    sim = simulate_dolly(DollyScenario(duration_s=0.6))
-    stamps = DEFAULT_STAMP_BASE_NS + np.round(sim.t * 1e9).astype(np.int64)
-    bag = tmp_path / 'in'
-    write_rosbag2_mcap(bag, [outputs.imu_topic(outputs.IMU_RAW_TOPIC,
-                                               ImuSamples(stamps, sim.gyro_body, sim.accel_body))])
-    params = tmp_path / 'params.yaml'
-    params.write_text(PARAMS)
+    sim, bag, params = sim_bag(tmp_path, duration_s=0.6)
     remap_in = ['-r', '/imu/data_raw:=/my_imu/data']
     record = ['-p', 'topics:=["/vehicle/odometry:nav_msgs/msg/Odometry", "/my_imu/data:'
                     'sensor_msgs/msg/Imu", "/rollover/euler"]']
@@ -145,13 +141,7 @@ def test_topics_are_remapped_the_ros_way(tmp_path):
 
 def test_a_failed_forced_run_keeps_the_previous_output(tmp_path):
     from rollover_kinematics.run import RunError
-    sim = simulate_dolly(DollyScenario(duration_s=0.6))
-    stamps = DEFAULT_STAMP_BASE_NS + np.round(sim.t * 1e9).astype(np.int64)
-    bag = tmp_path / 'in'
-    write_rosbag2_mcap(bag, [outputs.imu_topic(outputs.IMU_RAW_TOPIC,
-                                               ImuSamples(stamps, sim.gyro_body, sim.accel_body))])
-    params = tmp_path / 'params.yaml'
-    params.write_text(PARAMS)
+    sim, bag, params = sim_bag(tmp_path, duration_s=0.6)
     out = run_graph(bag, tmp_path / 'out', params, echo=False)
     before = (out / 'metadata.yaml').read_bytes()
     with pytest.raises(RunError, match='/imu/nope'):

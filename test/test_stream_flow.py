@@ -50,11 +50,12 @@ def sim(tmp_path_factory):
 
 @pytest.mark.ros
 @pytest.mark.slow
-@pytest.mark.parametrize('victim, consumer', [('bag_recorder', '/bag_recorder'),
-                                              ('imu_pipeline', '/imu_conditioner')])
-def test_a_paused_consumer_is_waited_for_and_named(sim, tmp_path, victim, consumer):
+@pytest.mark.parametrize('victim, consumer, layout', [
+    ('bag_recorder', '/bag_recorder', 'separate'),      # composed records in process
+    ('imu_pipeline', '/imu_conditioner', 'composed')])
+def test_a_paused_consumer_is_waited_for_and_named(sim, tmp_path, victim, consumer, layout):
     out = tmp_path / 'out'
-    graph = _graph(sim, out, rate=0.0)
+    graph = _graph(sim, out, layout, rate=0.0)
     graph.start()
     proc = graph.procs[victim]
     try:

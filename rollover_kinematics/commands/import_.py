@@ -19,7 +19,7 @@ from rollover_kinematics.io import importer
 from rollover_kinematics.io.fsutil import check_output
 from rollover_kinematics.io.importer import ImportOptions, format_result, import_imu
 from rollover_kinematics.io.mcap_writer import write_rosbag2_mcap
-from rollover_kinematics.io.outputs import imu_topic
+from rollover_kinematics.io.outputs import imu_topic, offered_qos
 from rollover_kinematics.io.provenance import METADATA_NAME, import_record
 
 
@@ -46,7 +46,8 @@ def run(args: argparse.Namespace) -> int:
     used = [record for record in records if type(record) in kinds]
     record = import_record(result.description, used, args.sources)
     write_rosbag2_mcap(args.output, [imu_topic(args.imu_topic, result.samples)],
-                       overwrite=args.force, metadata={METADATA_NAME: record})
+                       overwrite=args.force, metadata={METADATA_NAME: record},
+                       qos=offered_qos)
     for line in result.warnings:
         print(f'rollover-kinematics import: warning: {line}', file=sys.stderr)
     if not args.quiet:

@@ -24,7 +24,8 @@ from rollover_kinematics.io.bag import read_imu
 from rollover_kinematics.io.diagnostics import data_quality_topic
 from rollover_kinematics.io.fsutil import check_output
 from rollover_kinematics.io.mcap_writer import TopicArrays, write_rosbag2_mcap
-from rollover_kinematics.io.outputs import VALIDATION_TOPIC, WORLD_FRAME, chunk_topics
+from rollover_kinematics.io.outputs import (VALIDATION_TOPIC, WORLD_FRAME, chunk_topics,
+                                            offered_qos)
 from rollover_kinematics.io.params import load_params
 from rollover_kinematics.io.provenance import METADATA_NAME, bag_record, read_provenance
 
@@ -99,7 +100,8 @@ def reconstruct_bag(source: Path, out: Path, params_file: Path | None, imu_topic
                                      plausibility=tuple(f for f in result.findings
                                                         if f.kind != 'offset')))
     progress.advance()
-    write_rosbag2_mcap(out, topics, overwrite=overwrite, metadata={METADATA_NAME: record})
+    write_rosbag2_mcap(out, topics, overwrite=overwrite, qos=offered_qos,
+                       metadata={METADATA_NAME: record})
     progress.advance()
     return result
 

@@ -1,11 +1,14 @@
 """The streaming graph on this machine, from a bag to a bag (`rollover-kinematics run`).
 
-Starts bag_player, imu_conditioner, kinematics_integrator and bag_recorder (each its own
-process; or conditioner + integrator composed in one, `--layout composed`) on a private
-ROS_DOMAIN_ID with the loopback-only Fast DDS profile (ros_env.loopback_ros_env), waits
-until the stream has ended and every node has exited, and exits 0. If a node dies, the
-others are stopped (SIGINT, then SIGTERM, then SIGKILL) and run exits 1 naming the node.
-The output bag appears only when complete (the recorder renames it into place).
+Starts bag_player, imu_conditioner, kinematics_integrator and bag_recorder, each its own
+process (`--layout separate`); or bag_player and imu_pipeline (`--layout composed`, the
+default): conditioner + integrator in one process, which records its outputs itself
+(`record:=`, no recorder process, no DDS for the recorded samples). On a private
+ROS_DOMAIN_ID with the loopback-only Fast DDS profile (ros_env.loopback_ros_env), it
+waits until the stream has ended and every node has exited, and exits 0. If a node dies,
+the others are stopped (SIGINT, then SIGTERM, then SIGKILL) and run exits 1 naming the
+node. The output bag appears only when complete (the recording renames it into place);
+log time = the header stamps (`log_time:=header`).
 """
 from __future__ import annotations
 
@@ -79,18 +82,20 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
     if filter_mode:
         conditioner.append(_p('filter_mode', filter_mode))
         integrator.append(_p('filter_mode', filter_mode))   # it aligns the causal delays
-    commands: dict[str, list[str]] = {
-        'bag_recorder': cmd('bag_recorder', _p('output', str(out)), _p('overwrite', overwrite)),
-    }
+    # a replay: the recorded log times are the header stamps (io/recording.py)
+    recording = [_p('overwrite', overwrite), _p('log_time', 'header')]
+    commands: dict[str, list[str]] = {}
     if layout == 'separate':
+        commands['bag_recorder'] = cmd('bag_recorder', _p('output', str(out)), *recording)
         commands['kinematics_integrator'] = cmd('kinematics_integrator', *integrator)
         commands['imu_conditioner'] = cmd('imu_conditioner', *conditioner)
         wait_for = ['imu_conditioner', 'kinematics_integrator', 'bag_recorder']
     else:
         # Composed: /rollover/imu_filtered has no integrator behind it, thin it like the
-        # integrator's outputs.
-        commands['imu_pipeline'] = cmd('imu_pipeline', *conditioner, *integrator)
-        wait_for = ['imu_conditioner', 'bag_recorder']
+        # integrator's outputs; every sample is recorded in the process (record:=).
+        commands['imu_pipeline'] = cmd('imu_pipeline', *conditioner, *integrator,
+                                       _p('record', str(out)), *recording)
+        wait_for = ['imu_conditioner']
     commands['bag_player'] = cmd('bag_player', _p('bag', str(source)), _p('rate', float(rate)),
                                  _p('topics', [imu_topic]), _p('wait_for_nodes', wait_for),
                                  _p('wait_for_subscribers_s', 60.0))
@@ -459,8 +464,9 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
                                   layout, imu_topic, False, extra=extra)
         graph = Graph(commands, env, echo, require_end=True)
         # if `run` dies, the recorder itself moves its bag to OUT.incomplete (node_main)
-        graph.node_env = {'bag_recorder': {ORPHAN_MOVE_VAR: json.dumps(
-            [str(recorded), str(aside), str(staging)])}}
+        # (the recorder process, or imu_pipeline recording in its own process)
+        move = {ORPHAN_MOVE_VAR: json.dumps([str(recorded), str(aside), str(staging)])}
+        graph.node_env = {'bag_recorder': move, 'imu_pipeline': move}
         if on_start is not None:
             on_start(env)
         graph.start()
@@ -474,9 +480,11 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
         if graph is not None:
             graph.stop()
         if staging is not None:
-            notes = _clean_up(staging, out, bad_input=getattr(error, 'exit_status', 1) == 2)
+            text = error.args[0] if isinstance(error, RunError) else ''
+            text, notes = _clean_up(staging, out, text,
+                                    bad_input=getattr(error, 'exit_status', 1) == 2)
             if notes and isinstance(error, RunError):
-                error.args = (f"{error.args[0]} ({'; '.join(notes)})",)
+                error.args = (f"{text} ({'; '.join(notes)})",)
             elif notes and isinstance(getattr(error, 'notes', None), list):
                 error.notes += notes
         raise
@@ -484,10 +492,12 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
     return out
 
 
-def _clean_up(staging: Path, out: Path, bad_input: bool) -> list[str]:
+def _clean_up(staging: Path, out: Path, text: str, bad_input: bool) -> tuple[str, list[str]]:
     """After a failed or stopped run: the recorded bag to OUT.incomplete (not for bad
-    input: nothing of it is a result), a killed recorder's partial left for `recover`,
-    the staging folder removed otherwise. Returns notes on what was left where."""
+    input: nothing of it is a result), an unfinished recording (killed, or the disk is
+    full: its node's error says which) moved beside OUT for `recover`, the staging folder
+    removed. Returns the error text naming where things are now, and notes on what was
+    left where."""
     import shutil
     notes = []
     recorded = staging / out.name
@@ -496,12 +506,26 @@ def _clean_up(staging: Path, out: Path, bad_input: bool) -> list[str]:
     if (recorded / 'metadata.yaml').is_file() and not bad_input:
         notes.append(f'incomplete output moved to {_move_aside(recorded, out)}')
     partials = sorted(staging.glob(f'{out.name}.partial-*'))
-    if partials and not bad_input:
-        notes.append(f'a killed recorder left {partials[-1]}: '
-                     f'`rollover-kinematics recover {partials[-1]}` makes it readable')
-    elif bad_input or not recorded.exists():      # else: the bag could not be moved
-        shutil.rmtree(staging, ignore_errors=True)
-    return notes
+    left = _move_partial(partials[-1], out) if partials and not bad_input else None
+    if left is not None:
+        # the node's error names the staging folder: name where things are now
+        text = text.replace(str(partials[-1]), str(left)).replace(str(recorded), str(out))
+        notes.append(f'the unfinished recording is in {left}: '
+                     f'`rollover-kinematics recover {left}` makes it readable')
+    if bad_input or ((left is None or left.parent != staging)
+                     and not (recorded / 'metadata.yaml').is_file()):
+        shutil.rmtree(staging, ignore_errors=True)   # else: a bag that could not be moved
+    return text, notes
+
+
+def _move_partial(partial: Path, out: Path) -> Path:
+    """Move a partial bag (OUT.partial-*) from the staging folder to beside OUT."""
+    target = out.with_name(partial.name)
+    try:
+        partial.rename(target)
+    except OSError:
+        return partial
+    return target
 
 
 def _move_aside(recorded: Path, out: Path) -> Path:

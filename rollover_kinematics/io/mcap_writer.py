@@ -44,7 +44,7 @@ from .cdr import CdrBlock, jazzy_typestore
 from .fsutil import check_output, publish_dir
 
 if TYPE_CHECKING:
-    from collections.abc import Sequence
+    from collections.abc import Callable, Sequence
     from types import TracebackType
 
     from rosbags.interfaces import Qos
@@ -157,6 +157,7 @@ class Rosbag2McapWriter:
         self.end_time = 0
         self.resumed = False  # finishing another writer's file: abort keeps its directory
         self.metadata: dict[str, dict[str, str]] = {}  # Metadata records written by close
+        self.custom_data: dict[str, str] = {}  # metadata.yaml custom_data (e.g. log_time)
 
     # ----------------------------------------------------------------- public API
 
@@ -541,7 +542,7 @@ class Rosbag2McapWriter:
                 'compression_mode': '',
                 'files': [{'path': name, 'starting_time': {'nanoseconds_since_epoch': start},
                            'duration': {'nanoseconds': duration}, 'message_count': count}],
-                'custom_data': None,
+                'custom_data': dict(self.custom_data) or None,
                 'ros_distro': self.ros_distro,
             },
         }
@@ -571,7 +572,8 @@ class Rosbag2McapWriter:
 
 def write_rosbag2_mcap(out_dir: Path | str, topics: Sequence[TopicArrays], *,
                        overwrite: bool = False, chunk_size: int = DEFAULT_CHUNK_SIZE,
-                       metadata: dict[str, dict[str, str]] | None = None) -> Path:
+                       metadata: dict[str, dict[str, str]] | None = None,
+                       qos: Callable[[str], Sequence[Qos]] | None = None) -> Path:
     """Write whole topics to a new rosbag2 MCAP directory, interleaved by log time.
 
     Args:
@@ -580,6 +582,7 @@ def write_rosbag2_mcap(out_dir: Path | str, topics: Sequence[TopicArrays], *,
         overwrite: Replace an existing bag at out_dir.
         chunk_size: Target bytes of Message records per chunk.
         metadata: {name: {key: value}}: MCAP Metadata records (`add_metadata`).
+        qos: The offered QoS profiles of a topic (default: none recorded).
 
     Returns:
         out_dir as a Path.
@@ -592,7 +595,8 @@ def write_rosbag2_mcap(out_dir: Path | str, topics: Sequence[TopicArrays], *,
     writer = Rosbag2McapWriter(out_dir, overwrite=overwrite, chunk_size=chunk_size)
     with writer:
         for item in topics:
-            writer.add_topic(item.topic, item.msgtype)
+            profiles = qos(item.topic) if qos is not None else ()
+            writer.add_topic(item.topic, item.msgtype, offered_qos_profiles=profiles)
         for name, values in (metadata or {}).items():
             writer.add_metadata(name, values)
         for item in topics:  # queue everything: close() sorts all messages once, then cuts

@@ -32,6 +32,10 @@ it takes and sends, and speaks the graph's end-of-stream and flow-control protoc
   message while the writer lives) or is gone. A consumer whose input publisher vanishes
   without an end of stream (after PUBLISHER_GONE_S) ends its stream with a loss report
   instead of waiting for it forever.
+  While a topic has a matched subscriber but no consumer has reported on it yet (a
+  node just started: its progress topic may match after its data topic), everything
+  sent counts as in flight, for at most FIRST_REPORT_S from the first send: a history
+  of DATA_DEPTH (4000) would else overflow before the first report.
 * `/rollover/initial_orientation` (geometry_msgs/QuaternionStamped, transient-local):
   q_world_base at the first sample (stamp = the first sample's stamp, i.e. the
   integrator's time origin), from the conditioner's bias window.
@@ -56,6 +60,7 @@ EOS_TOPIC = '/rollover/end_of_stream'
 PROGRESS_TOPIC = '/rollover/progress'
 PROGRESS_PERIOD_S = 0.02
 TICK_PERIOD_S = 0.002
+FIRST_REPORT_S = 5.0         # a matched subscriber's first progress report is waited for this long
 SILENT_WARN_S = 5.0          # warn of a consumer that has taken nothing for this long
 CONSUMER_CHECK_S = 0.5       # how often the consumers' subscriptions are looked up
 END_GRACE_S = 5.0            # a consumer that took everything: its end of stream awaited
@@ -130,6 +135,8 @@ class StreamNode(Node):
         self.taken: dict[str, int] = {}        # topics consumed: messages taken
         self.sent: dict[str, int] = {}         # topics published: messages sent
         self.consumers: dict[str, dict[str, tuple[int, float]]] = {}  # topic -> node -> (n, t)
+        self._sending_since: dict[str, float] = {}   # topic -> when in_flight first saw it sent
+        self._matched: dict[str, tuple[float, bool]] = {}   # topic -> (checked at, any sub)
         self.reporters: set[str] = set()
         self.gone: dict[str, dict[str, int]] = {}   # topic -> consumer -> taken when it went
         self.consumer_ends: dict[str, int] = {}     # consumer -> level of its end of stream
@@ -396,6 +403,7 @@ class StreamNode(Node):
             self.taken[t] = 0
         for t in self.sent:
             self.sent[t] = 0
+        self._sending_since = {}
 
     def new_stream(self) -> None:
         """Get ready for the next stream (a subclass resets its own state here)."""
@@ -442,13 +450,29 @@ class StreamNode(Node):
 
     def in_flight(self, topic: str) -> int:
         """Messages sent on topic not yet taken by its slowest live consumer (however
-        long it has been silent: see `_refresh_consumers`)."""
+        long it has been silent: see `_refresh_consumers`); all sent while no consumer
+        has reported yet (module docstring)."""
         gone = self.gone.get(topic, {})
-        taken = [n for name, (n, _) in self.consumers.get(topic, {}).items()
-                 if name not in gone]
-        if not taken:
-            return 0
-        return max(0, self.sent.get(topic, 0) - min(taken))
+        reports = self.consumers.get(topic, {})
+        taken = [n for name, (n, _) in reports.items() if name not in gone]
+        sent = self.sent.get(topic, 0)
+        if taken:
+            return max(0, sent - min(taken))
+        if not reports and sent and self._unreported(topic, time.monotonic()):
+            return sent
+        return 0
+
+    def _unreported(self, topic: str, now: float) -> bool:
+        """A subscriber is matched but no consumer has reported on `topic`, for less than
+        FIRST_REPORT_S since this node began to send on it."""
+        since = self._sending_since.setdefault(topic, now)
+        if now - since >= FIRST_REPORT_S:
+            return False
+        checked, matched = self._matched.get(topic, (-1.0, False))
+        if now - checked > PROGRESS_PERIOD_S:      # a graph query: not on every call
+            matched = self.count_subscribers(topic) > 0
+            self._matched[topic] = (now, matched)
+        return matched
 
     def max_in_flight_of(self, topics: Iterable[str]) -> int:
         """The largest `in_flight` of `topics`."""

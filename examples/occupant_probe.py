@@ -62,7 +62,7 @@ class OccupantProbe(Node):
     def __init__(self):
         super().__init__('occupant_probe')
         self.declare_parameter('head_position_base', [0.0, 0.35, 0.6])
-        self.declare_parameter('depth', 20000)
+        self.declare_parameter('depth', 4000)
         self.r = np.array(self.get_parameter('head_position_base').value, dtype=float)
         qos = QoSProfile(depth=self.get_parameter('depth').value,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)   # reliable by default

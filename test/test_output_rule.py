@@ -274,8 +274,9 @@ class _FakeGraph:
         self.commands = commands
 
     def start(self):
-        argv = self.commands['bag_recorder']
-        out = next(a.split(':=', 1)[1] for a in argv if a.startswith('output:='))
+        argv = self.commands.get('bag_recorder') or self.commands['imu_pipeline']
+        out = next(a.split(':=', 1)[1] for a in argv
+                   if a.startswith(('output:=', 'record:=')))
         stamps = 10**18 + np.arange(10, dtype=np.int64)
         samples = ImuSamples(stamps, np.zeros((10, 3)), np.zeros((10, 3)))
         write_rosbag2_mcap(out, [outputs.imu_topic(outputs.IMU_FILTERED_TOPIC, samples)])

@@ -128,6 +128,22 @@ def test_append_a_record_to_a_finished_bag(tmp_path):
     assert len(payloads) == 2000 and stamps[0] == T0_NS
 
 
+def test_append_keeps_the_recorders_custom_data(tmp_path):
+    """metadata.yaml's custom_data (the recorder's log_time) survives the record run adds
+    (it was dropped: run's bags said nothing of their log time)."""
+    bag = tmp_path / 'rec'
+    stamps = T0_NS + np.arange(10, dtype=np.int64)
+    with Rosbag2McapWriter(bag) as writer:
+        writer.add_topic('/rollover/euler', cdr.VECTOR3_STAMPED)
+        writer.custom_data['log_time'] = 'header'
+        writer.write_batch('/rollover/euler', stamps,
+                           cdr.encode_vector3_stamped(stamps, 'world', vector=np.ones((10, 3))))
+    info = (bag / 'metadata.yaml').read_text()
+    assert 'log_time: header' in info
+    append_metadata(bag, METADATA_NAME, {'k': 'v'})
+    assert (bag / 'metadata.yaml').read_text() == info
+
+
 def test_append_refuses_a_record_that_is_there_and_leaves_the_bag_as_it_was(tmp_path,
                                                                            monkeypatch):
     bag = tmp_path / 'rec'

@@ -86,6 +86,8 @@ def _split_graph(link, sim: Path, out: Path) -> Graph:
     where = {'bag_player': 'a', 'imu_pipeline': 'b', 'bag_recorder': 'b'}
     node_env = {}
     for name, side in where.items():
+        if name not in commands:        # composed: imu_pipeline records in process
+            continue
         ns, _, profile = link[side]
         commands[name] = ['ip', 'netns', 'exec', ns, *commands[name]]
         node_env[name] = {'FASTRTPS_DEFAULT_PROFILES_FILE': str(profile),

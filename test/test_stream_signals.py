@@ -56,7 +56,7 @@ def _recording(run: subprocess.Popen, out: Path) -> dict[int, str]:
              'recording to start')
     assert run.poll() is None, run.communicate()
     nodes = _children(run.pid)
-    assert len(nodes) == 3, nodes            # player, imu_pipeline, recorder
+    assert len(nodes) == 2, nodes            # player, imu_pipeline (recording in process)
     return nodes
 
 

@@ -102,6 +102,10 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
     return commands
 
 
+#: the error of a node that failed only because a consumer did (stream_node.downstream_problems)
+CONSEQUENCE = re.compile(r'consumer \S+ (went away after taking|reported a problem at the end)')
+
+
 class Graph:
     """Child processes of one graph, their output and their orderly stop."""
 
@@ -203,7 +207,12 @@ class Graph:
         of it), with its one-line reason and exit status 2; else `first`, status 1."""
         codes = {name: proc.poll() for name, proc in self.procs.items()}
         refused = [name for name, code in codes.items() if code == 2]
-        name = refused[0] if refused else first
+        # a node whose only complaint is a consumer that failed (a full disk in the
+        # consumer's recording) is not the cause: the consumer is named instead
+        causes = [name for name, code in codes.items() if code not in (None, 0)
+                  and not CONSEQUENCE.search(self.last_error(name))]
+        name = refused[0] if refused else first if first in causes or not causes \
+            else causes[0]
         code = codes[name]
         status = 2 if code == 2 else 1
         return RunError(f'node {name} {exit_text(code)}: {self.last_error(name)}', status)

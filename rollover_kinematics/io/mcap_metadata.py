@@ -182,6 +182,7 @@ def append_metadata(bag: Path | str, name: str, values: dict[str, str]) -> Path:
         for old, old_values in metadata.items():
             if old != 'rosbag2':
                 writer.add_metadata(old, old_values)
+        writer.custom_data.update(_custom_data(metadata.get('rosbag2', {})))
         writer.add_metadata(name, values)
         return writer.close()
     except BaseException:
@@ -195,3 +196,17 @@ def append_metadata(bag: Path | str, name: str, values: dict[str, str]) -> Path:
         target.rename(mcap)
         partial.rmdir()
         raise
+
+
+def _custom_data(rosbag2: dict[str, str]) -> dict[str, str]:
+    """metadata.yaml's custom_data (e.g. the recorder's log_time) from the bag's own
+    'rosbag2' Metadata record, to be written again."""
+    from ruamel.yaml import YAML
+    from ruamel.yaml.error import YAMLError
+    try:
+        info = YAML(typ='safe').load(rosbag2.get('serialized_metadata', '') or '{}') or {}
+        info = info.get('rosbag2_bagfile_information', info)   # rosbag2 writes it bare
+        custom = info.get('custom_data') or {}
+    except (YAMLError, AttributeError):      # a record we cannot read carries nothing over
+        return {}
+    return {str(k): str(v) for k, v in custom.items()} if isinstance(custom, dict) else {}

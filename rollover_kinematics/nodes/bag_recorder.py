@@ -140,9 +140,14 @@ class BagRecorder(StreamNode):
         state = self.end_state()
         if state == 'running':
             return
-        if self.lost_input('messages'):
+        lost = self.lost_input('messages')
+        if lost:
             self.exit_code = 1
         self._close_bag()
+        # its own end of stream: the publishers stop waiting for it (stream_node.drain)
+        # before its counts are reset for the next stream
+        self.publish_eos({}, lost or self.error is not None)
+        self.report_progress(force=True)
         self.get_logger().info(f'end of stream ({state}): {self.summary()}')
         self.ended = True
         if self.exit_at_end:

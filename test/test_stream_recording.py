@@ -30,6 +30,7 @@ from rollover_kinematics.graph.runner import (
 )
 from rollover_kinematics.io import cdr, outputs
 from rollover_kinematics.io.bag import list_topics, read_topic_raw
+from rollover_kinematics.io.provenance import read_provenance
 
 REPO = Path(__file__).resolve().parents[1]
 PARAMS = REPO / 'config' / 'j2114_dolly.yaml'
@@ -58,6 +59,7 @@ def test_run_records_what_ros2_bag_record_would(sim, tmp_path, layout):
     assert all(profiles == [OFFERED] for profiles in offered_qos(out).values())
     # log time = header stamp (run replays), said in metadata.yaml
     assert metadata(out)['custom_data'] == {'log_time': 'header'}
+    assert read_provenance(out)['log_time'] == 'header'         # and in its provenance
     log, payloads, _ = read_topic_raw(out, outputs.ODOMETRY_TOPIC)
     np.testing.assert_array_equal(log, cdr.decode_odometry(payloads).stamps_ns)
 

@@ -26,6 +26,8 @@ structured values are JSON or YAML text, as said per key:
     t0_stamp_ns        decimal integer: the header stamp of the test's time zero T0 (the
                        import's --stamp-base); carried over from the input bag
     t0_stamp           the same as ISO 8601 UTC text
+    log_time           run only: how the recorder set the log times ('header': the
+                       header stamps, as run replays; 'receive': the time received)
 
 `import`, `t0_stamp_ns` and `t0_stamp` are absent when the input bag has no T0 (a simulated
 bag, a bag of another tool). `read_provenance` reads the record back; `params_of`,
@@ -197,7 +199,23 @@ def add_to_bag(bag: Path | str, written_by: str, source: Path | str,
 
     params = load_params(Path(params_file) if params_file else None)[0]
     record = bag_record(written_by, params, source, read_provenance(source))
+    log_time = recorded_log_time(Path(bag))
+    if log_time:
+        record['log_time'] = log_time      # how the recorder set the log times
     return append_metadata(bag, METADATA_NAME, record)
+
+
+def recorded_log_time(bag: Path) -> str | None:
+    """The log-time rule a recorder wrote in metadata.yaml's custom_data ('header' or
+    'receive', io/recording.py), None when it says none."""
+    from ruamel.yaml import YAML
+    try:
+        info = YAML(typ='safe').load((bag / 'metadata.yaml').read_text('utf8')) or {}
+        custom = info['rosbag2_bagfile_information'].get('custom_data') or {}
+    except (OSError, KeyError, AttributeError, TypeError):
+        return None
+    value = custom.get('log_time') if isinstance(custom, dict) else None
+    return str(value) if value else None
 
 
 def t0_stamp_ns(record: dict[str, str] | None, where: str = 'provenance record'
@@ -235,6 +253,8 @@ def summary_lines(record: dict[str, str] | None) -> list[str]:
         lines.append(f"imported from ({description.get('format', '?')}, axes "
                      f"{description.get('axes', '?')}: {description.get('axes.mapping', '')}): "
                      + ', '.join(files))
+    if 'log_time' in record:
+        lines.append(f"log time: {record['log_time']} (the recorder's rule)")
     return lines
 
 

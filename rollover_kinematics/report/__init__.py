@@ -8,7 +8,9 @@ The page shows the warnings of /rollover/data_quality first (offsets no calibrat
 has, stuck channels, at-rest attitude, ...), then the summary, the bag's provenance record
 (io/provenance.py: version, command, input and SHA-256, T0, and every parameter) and the
 figures, whose time axes count from T0 when the record knows it and whose titles name the
-recorded filter classes.
+recorded filter classes. The time-series figures shade the bias window and mark the impacts
+(report/marks.py, core/impacts.py), which a table lists; `frame='j211'` draws them in SAE J211
+axes (z down, report/data.py) instead of the bag's REP-103.
 """
 from __future__ import annotations
 
@@ -18,15 +20,19 @@ from pathlib import Path
 
 import numpy as np
 
-from rollover_kinematics.errors import ReportError
 from rollover_kinematics.core.constants import STANDARD_GRAVITY
+from rollover_kinematics.core.impacts import (
+    IMPACT_MIN_SEPARATION_S,
+    IMPACT_THRESHOLD_G,
+    check_impact_options,
+)
 from rollover_kinematics.core.params import PARAM_NAMES
-
+from rollover_kinematics.errors import ReportError
 from rollover_kinematics.io.exporters import ResultSeries, read_results
 from rollover_kinematics.io.fsutil import check_output, publish_dir
 
-__all__ = ['ReportError', 'provenance_rows', 'read_quality', 'rest_rows', 'summary_rows',
-           'write_report']
+__all__ = ['ReportError', 'impact_table', 'marks_rows', 'provenance_rows', 'read_quality',
+           'rest_rows', 'summary_rows', 'write_report']
 
 _LEVELS = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 
@@ -56,8 +62,8 @@ def read_quality(bag):
 
 
 def _truth_series(series: ResultSeries, truth_bag):
-    from rollover_kinematics.io.outputs import read_truth
     from rollover_kinematics.core import quaternion as quat
+    from rollover_kinematics.io.outputs import read_truth
     from rollover_kinematics.report.figures import TruthSeries
 
     truth = read_truth(Path(truth_bag))
@@ -229,25 +235,94 @@ def _not_a_report_dir(out_dir: Path) -> str | None:
     return None
 
 
+def _figures(data, as_read, out_dir: Path, bag, filmstrip_step_s: float) -> list:
+    """Draw every figure into `out_dir` (`data` in the report's frame, `as_read` REP-103 for
+    the filmstrip, whose box is drawn in ENU); (file, caption) of each drawn."""
+    from rollover_kinematics.report import figures as fg
+    from rollover_kinematics.report.html import Figure
+
+    text = data.text
+    world = 'world ENU' if data.frame == 'rep103' else 'SAE J211 world (z down)'
+    marked = ('; shaded: bias window, dotted: detected impacts'
+              if data.marks.bias_window is not None or data.marks.impacts is not None else '')
+    drawn = [
+        (fg.euler_parameters(data, out_dir), "Euler parameters q0..q3 against time (the "
+         "paper's convention, conjugate of q_world_base)"),
+        (fg.cg_displacement(data, out_dir), f'CG displacement X, Y, Z, {world}'),
+        (fg.euler_angles(data, out_dir), 'ZYX Euler angles roll, pitch, yaw (deg'
+         f"{'' if data.frame == 'rep103' else ', SAE J211'})"),
+        (fg.velocity(data, out_dir), f'CG velocity, {world} (m/s)'),
+        (fg.acceleration(data, out_dir), f'CG acceleration, gravity removed, {text.world} '
+         f"(g, {fg.cfc_text(data, 'accel')})"),
+        (fg.angular_rate(data, out_dir), f"angular rates, {text.body} (deg/s, "
+         f"{fg.cfc_text(data, 'gyro')})"),
+        (fg.gravity_removal(data, out_dir), 'vertical acceleration, velocity and displacement '
+         'with and without gravity removal (without: /rollover/imu_filtered specific force '
+         f'rotated to world; {world})'),
+        (fg.filmstrip(as_read, out_dir, filmstrip_step_s), 'attitude filmstrip: the vehicle '
+         'as a box at key times, seen from behind the initial heading; roof red, floor and '
+         'wheels dark, sides blue (drawn in REP-103 world, z up, whatever --frame)'),
+        (fg.truth_errors(data, out_dir), 'errors against truth: attitude (deg) and CG '
+         'displacement (m)'),
+        (fg.validation(data, out_dir, bag), "validation as in the paper (section 4.1): the "
+         "second accelerometer integrated on its own against the rigid-body prediction "
+         "of its point"),
+    ]
+    return [Figure(name, caption + (marked if name != 'attitude_filmstrip.png' else ''))
+            for name, caption in drawn if name is not None]
+
+
+def marks_rows(data) -> list[tuple[str, str]]:
+    """Summary rows: the figures' frame, the bias window drawn and the impacts found."""
+    from rollover_kinematics.report.data import FRAME_TEXT
+    marks = data.marks
+    window = ('not drawn: ' + marks.bias_source if marks.bias_window is None else
+              f'[{marks.bias_window[0]:.3f}, {marks.bias_window[1]:.3f}] s '
+              f'({marks.bias_source}), shaded in the time-series figures')
+    count = 'none' if marks.impacts is None else f'{marks.impacts.times_s.size}'
+    return [('frame of the figures', f'{data.frame}: {FRAME_TEXT[data.frame].axes}'),
+            ('bias window', window),
+            ('impacts detected', f'{count}: {marks.impact_text}')]
+
+
+def impact_table(data):
+    """The impact table of index.html (report/html.py ImpactTable)."""
+    from rollover_kinematics.report.html import ImpactTable
+    from rollover_kinematics.report.marks import impact_rows
+    return ImpactTable(data.marks.impact_text, data.time_label,
+                       impact_rows(data.marks, data.gravity))
+
+
 def write_report(bag, out_dir, *, truth_bag=None, overwrite: bool = False,
-                 filmstrip_step_s: float = 0.25) -> Path:
+                 filmstrip_step_s: float = 0.25, frame: str = 'rep103',
+                 impact_threshold_g: float = IMPACT_THRESHOLD_G,
+                 impact_separation_s: float = IMPACT_MIN_SEPARATION_S) -> Path:
     """Write the figures and index.html into `out_dir`; returns the index.html path.
+
+    `frame`: 'rep103' (the bag's, FLU / ENU) or 'j211' (z down) for the figures (report/
+    data.py); impacts (core/impacts.py): |specific force| peaks above (1 + threshold) g,
+    at least `impact_separation_s` (s) apart.
 
     Raises:
         ExportError: Not a reconstruction bag (see exporters.read_results).
         OutputError: Output exists without `overwrite` (or appeared meanwhile), is not a
             report directory, or is (inside) an input bag.
-        ReportError: Truth bag without truth ...
+        ReportError: Truth bag without truth, a bad --frame ...
+        ParamError: A bad impact threshold or separation.
         BagError: A bag cannot be read.
 
     """
     from rollover_kinematics.io.provenance import params_of
     from rollover_kinematics.report import figures as fg
-    from rollover_kinematics.report.html import Figure, render_index
+    from rollover_kinematics.report.data import frame_name, in_frame
+    from rollover_kinematics.report.html import render_index
+    from rollover_kinematics.report.marks import report_marks
 
     out_dir = Path(out_dir)
     if not filmstrip_step_s > 0:
         raise ReportError(f'--filmstrip-step must be positive, got {filmstrip_step_s}')
+    frame = frame_name(frame)
+    check_impact_options(impact_threshold_g, impact_separation_s)
     check_output(out_dir, (bag, truth_bag), overwrite, _not_a_report_dir)
     parent = out_dir.parent
     if not parent.is_dir():
@@ -263,39 +338,20 @@ def write_report(bag, out_dir, *, truth_bag=None, overwrite: bool = False,
     quality = read_quality(bag)
     gravity = gravity_used(series, quality)
     record_rows, parameter_rows = provenance_rows(series)
-    data = fg.ReportData(series, truth, gravity,
-                         params_of(series.provenance, f'{bag}: its provenance record'))
+    params = params_of(series.provenance, f'{bag}: its provenance record')
+    marks = report_marks(series, params, quality, gravity, impact_threshold_g,
+                         impact_separation_s)
+    as_read = fg.ReportData(series, truth, gravity, params, marks)
+    data = in_frame(as_read, frame)
 
     tmp = Path(tempfile.mkdtemp(prefix=f'.{out_dir.name}.partial-', dir=parent))
     try:
-        figures: list[Figure] = []
-
-        def add(name, caption):
-            if name is not None:
-                figures.append(Figure(name, caption))
-        add(fg.euler_parameters(data, tmp), "Euler parameters q0..q3 against time (the "
-            "paper's convention, conjugate of q_world_base)")
-        add(fg.cg_displacement(data, tmp), 'CG displacement X, Y, Z, world ENU')
-        add(fg.euler_angles(data, tmp), 'ZYX Euler angles roll, pitch, yaw (deg)')
-        add(fg.velocity(data, tmp), 'CG velocity, world ENU (m/s)')
-        add(fg.acceleration(data, tmp), 'CG acceleration, gravity removed, world (g, '
-            f"{fg.cfc_text(data, 'accel')})")
-        add(fg.angular_rate(data, tmp), f"angular rates, body frame (deg/s, "
-            f"{fg.cfc_text(data, 'gyro')})")
-        add(fg.gravity_removal(data, tmp), 'vertical acceleration, velocity and displacement '
-            'with and without gravity removal (without: /rollover/imu_filtered specific force '
-            'rotated to world)')
-        add(fg.filmstrip(data, tmp, filmstrip_step_s), 'attitude filmstrip: the vehicle as a '
-            'box at key times, seen from behind the initial heading; roof red, floor and wheels '
-            'dark, sides blue')
-        add(fg.truth_errors(data, tmp), 'errors against truth: attitude (deg) and CG '
-            'displacement (m)')
-        add(fg.validation(data, tmp, bag), "validation as in the paper (section 4.1): the "
-            "second accelerometer integrated on its own against the rigid-body prediction "
-            "of its point")
-        rows = summary_rows(series, truth, gravity, truth_bag) + rest_rows(quality)
+        figures = _figures(data, as_read, tmp, bag, filmstrip_step_s)
+        rows = (summary_rows(series, truth, gravity, truth_bag) + rest_rows(quality)
+                + marks_rows(data))
         html = render_index(f'Rollover reconstruction report: {Path(series.source).name}',
-                            rows, quality, figures, _notes(series), record_rows, parameter_rows)
+                            rows, quality, figures, _notes(series), record_rows, parameter_rows,
+                            impact_table(data))
         (tmp / 'index.html').write_text(html, encoding='utf-8')
         tmp.chmod(0o755)
         publish_dir(tmp, out_dir, overwrite, _not_a_report_dir)

@@ -14,8 +14,11 @@ from typing import NamedTuple
 import numpy as np
 
 from rollover_kinematics.core import quaternion as quat
-from rollover_kinematics.core.params import ReconstructionParams
-from rollover_kinematics.io.exporters import ResultSeries
+from rollover_kinematics.report.data import ReportData, TruthSeries
+from rollover_kinematics.report.marks import draw_marks
+
+__all__ = ['Panels', 'ReportData', 'TruthSeries', 'acceleration_panels', 'angular_rate_panels',
+           'displacement_panels', 'euler_angle_panels', 'velocity_panels']
 
 MAX_PLOT_POINTS = 6000
 DPI = 110
@@ -23,28 +26,14 @@ TRUTH_STYLE = dict(color='k', linestyle=(0, (4, 4)), linewidth=0.9, label='truth
 AXIS_COLOURS = ('tab:red', 'tab:green', 'tab:blue', 'tab:purple')
 
 
-class TruthSeries(NamedTuple):
-    """Truth at the result stamps it shares with the reconstruction."""
+class Panels(NamedTuple):
+    """One figure of stacked time histories: what it draws, in the report's frame."""
 
-    source: str
-    index: np.ndarray            # indices into the result arrays
-    t: np.ndarray                # s, the result's time axis at those indices
-    position_world: np.ndarray
-    q_world_base: np.ndarray
-    rpy: np.ndarray
-    velocity_world: np.ndarray
-    accel_world: np.ndarray
-
-
-class ReportData(NamedTuple):
-    series: ResultSeries
-    truth: TruthSeries | None
-    gravity: float
-    params: ReconstructionParams | None = None    # as recorded in the bag's provenance
-
-    @property
-    def time_label(self) -> str:
-        return f'time ({self.series.timing.label})'
+    name: str                          # PNG file name
+    title: str
+    ylabels: tuple[str, ...]           # one per panel, frame and unit included
+    values: np.ndarray                 # (N, panels) at data.series.t
+    truth: np.ndarray | None           # (M, panels) at data.truth.t
 
 
 def cfc_text(data: ReportData, group: str) -> str:
@@ -55,11 +44,12 @@ def cfc_text(data: ReportData, group: str) -> str:
 
 
 def acceleration_title(data: ReportData) -> str:
-    return f"CG acceleration, gravity removed, world frame ({cfc_text(data, 'accel')})"
+    return (f"CG acceleration, gravity removed, {data.text.world} "
+            f"({cfc_text(data, 'accel')})")
 
 
 def angular_rate_title(data: ReportData) -> str:
-    return f"Angular rate, body frame ({cfc_text(data, 'gyro')})"
+    return f"Angular rate, {data.text.body} ({cfc_text(data, 'gyro')})"
 
 
 def pyplot():
@@ -93,9 +83,8 @@ def _save(fig, out_dir: Path, name: str) -> str:
 
 def _title(fig, data: ReportData, text: str, width: int = 110) -> None:
     import textwrap
-    axes = 'REP-103: world ENU (z up), body x fwd / y left / z up'
     lines = textwrap.wrap(text, width) + textwrap.wrap(
-        f'{Path(data.series.source).name}  ({axes})', width)
+        f'{Path(data.series.source).name}  ({data.text.axes})', width)
     fig.suptitle('\n'.join(lines), fontsize=10)
 
 
@@ -113,6 +102,7 @@ def euler_parameters(data: ReportData, out_dir: Path) -> str:
     t, k = _tstride(s.t)
     ep = s.paper_euler_parameters
     fig, ax = plt.subplots(figsize=(9, 4.6), layout='constrained')
+    draw_marks(ax, data.marks, label=True)
     for i in range(4):
         ax.plot(t, ep[k, i], color=AXIS_COLOURS[i], lw=1.3, label=f'q{i}')
     truth, ts = _truth_sub(data.truth)
@@ -122,45 +112,50 @@ def euler_parameters(data: ReportData, out_dir: Path) -> str:
             ax.plot(truth.t[ts], tep[ts, i], **{**TRUTH_STYLE, 'label': 'truth' if i == 0
                                                  else None})
     ax.set_xlabel(data.time_label)
-    ax.set_ylabel('Euler parameter (-)')
+    ax.set_ylabel(f'Euler parameter, {data.text.body_tag} in {data.text.world_tag} (-)')
     ax.set_ylim(-1.05, 1.05)
     ax.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0))
-    _title(fig, data, "Euler parameters q0..q3 (paper's convention: conjugate of q_world_base)")
+    _title(fig, data, "Euler parameters q0..q3 (paper's convention: conjugate of q_world_base"
+                      f"{'' if data.frame == 'rep103' else ', SAE J211 frames'})")
     return _save(fig, out_dir, 'euler_parameters.png')
 
 
-def _three_rows(data: ReportData, out_dir: Path, name: str, title: str, values: np.ndarray,
-                labels: tuple[str, ...], unit: str, truth_values: np.ndarray | None,
-                extra=None) -> str:
-    """One panel per column of `values` (3 or 4), truth dashed when known."""
+def draw_panels(data: ReportData, out_dir: Path, panels: Panels) -> str:
+    """One axis per column of `panels.values` (3 or 4), truth dashed when known, the bias
+    window and impacts marked."""
     plt = pyplot()
-    s = data.series
-    t, k = _tstride(s.t)
-    rows = len(labels)
+    t, k = _tstride(data.series.t)
+    rows = len(panels.ylabels)
     fig, axs = plt.subplots(rows, 1, figsize=(9, 2.4 * rows), sharex=True,
                             layout='constrained')
     truth, ts = _truth_sub(data.truth)
     for i, ax in enumerate(axs):
-        ax.plot(t, values[k, i], color=AXIS_COLOURS[i], lw=1.3, label='reconstruction')
-        if truth is not None and truth_values is not None:
-            ax.plot(truth.t[ts], truth_values[ts, i], **TRUTH_STYLE)
-        if extra is not None:
-            extra(ax, i, t, k)
-        ax.set_ylabel(f'{labels[i]} ({unit})')
+        draw_marks(ax, data.marks, label=i == 0)
+        ax.plot(t, panels.values[k, i], color=AXIS_COLOURS[i], lw=1.3, label='reconstruction')
+        if truth is not None and panels.truth is not None:
+            ax.plot(truth.t[ts], panels.truth[ts, i], **TRUTH_STYLE)
+        ax.set_ylabel(panels.ylabels[i])
         ax.legend(loc='best')
     axs[-1].set_xlabel(data.time_label)
     fig.align_ylabels(axs)
-    _title(fig, data, title)
-    return _save(fig, out_dir, name)
+    _title(fig, data, panels.title)
+    return _save(fig, out_dir, panels.name)
 
 
-def cg_displacement(data: ReportData, out_dir: Path) -> str:
+def _labels(names: str | tuple[str, ...], tag: str, unit: str) -> tuple[str, ...]:
+    return tuple(f'{name}, {tag} ({unit})' for name in names)
+
+
+def displacement_panels(data: ReportData) -> Panels:
+    """CG displacement X, Y, Z (m) in the report's world frame."""
     tv = data.truth.position_world if data.truth is not None else None
-    return _three_rows(data, out_dir, 'cg_displacement.png', 'CG displacement, world frame',
-                       data.series.position_world, ('X', 'Y', 'Z'), 'm', tv)
+    return Panels('cg_displacement.png', f'CG displacement, {data.text.world}',
+                  _labels('XYZ', data.text.world_tag, 'm'), data.series.position_world, tv)
 
 
-def euler_angles(data: ReportData, out_dir: Path) -> str:
+def euler_angle_panels(data: ReportData) -> Panels:
+    """ZYX roll, pitch, yaw (deg; roll and yaw unwrapped) of the body in the world, in the
+    report's frames."""
     s = data.series
     ang = np.degrees(np.column_stack([np.unwrap(s.rpy[:, 0]), s.rpy[:, 1],
                                       np.unwrap(s.rpy[:, 2])]))
@@ -171,30 +166,54 @@ def euler_angles(data: ReportData, out_dir: Path) -> str:
         # unwrap from the same branch as the reconstruction at the first shared sample
         first = data.truth.index[0]
         tv -= np.round((tv[0] - ang[first]) / 360.0) * 360.0 * np.array([1, 0, 1])
-    return _three_rows(data, out_dir, 'euler_angles.png',
-                       'Euler angles, ZYX (roll and yaw unwrapped)', ang,
-                       ('roll', 'pitch', 'yaw'), 'deg', tv)
+    frames = '' if data.frame == 'rep103' else ', SAE J211 body in J211 world'
+    return Panels('euler_angles.png', f'Euler angles, ZYX (roll and yaw unwrapped{frames})',
+                  _labels(('roll', 'pitch', 'yaw'), data.text.tag, 'deg'), ang, tv)
 
 
-def velocity(data: ReportData, out_dir: Path) -> str:
+def velocity_panels(data: ReportData) -> Panels:
+    """CG velocity Vx, Vy, Vz and speed (m/s) in the report's world frame."""
     def with_speed(v):
         return np.column_stack([v, np.linalg.norm(v, axis=1)])
     tv = with_speed(data.truth.velocity_world) if data.truth is not None else None
-    return _three_rows(data, out_dir, 'velocity.png', 'CG velocity, world frame',
-                       with_speed(data.series.velocity_world), ('Vx', 'Vy', 'Vz', 'speed |V|'),
-                       'm/s', tv)
+    return Panels('velocity.png', f'CG velocity, {data.text.world}',
+                  _labels(('Vx', 'Vy', 'Vz', 'speed |V|'), data.text.world_tag, 'm/s'),
+                  with_speed(data.series.velocity_world), tv)
+
+
+def acceleration_panels(data: ReportData) -> Panels:
+    """Gravity-free CG acceleration Ax, Ay, Az (g) in the report's world frame."""
+    tv = data.truth.accel_world / data.gravity if data.truth is not None else None
+    return Panels('cg_acceleration.png', acceleration_title(data),
+                  _labels(('Ax', 'Ay', 'Az'), data.text.world_tag, 'g'),
+                  data.series.accel_world / data.gravity, tv)
+
+
+def angular_rate_panels(data: ReportData) -> Panels:
+    """Body angular rates wx, wy, wz (deg/s) in the report's body frame."""
+    return Panels('angular_rate.png', angular_rate_title(data),
+                  _labels(('wx (roll)', 'wy (pitch)', 'wz (yaw)'), data.text.body_tag,
+                          'deg/s'), np.degrees(data.series.gyro_base), None)
+
+
+def cg_displacement(data: ReportData, out_dir: Path) -> str:
+    return draw_panels(data, out_dir, displacement_panels(data))
+
+
+def euler_angles(data: ReportData, out_dir: Path) -> str:
+    return draw_panels(data, out_dir, euler_angle_panels(data))
+
+
+def velocity(data: ReportData, out_dir: Path) -> str:
+    return draw_panels(data, out_dir, velocity_panels(data))
 
 
 def acceleration(data: ReportData, out_dir: Path) -> str:
-    tv = data.truth.accel_world / data.gravity if data.truth is not None else None
-    return _three_rows(data, out_dir, 'cg_acceleration.png', acceleration_title(data),
-                       data.series.accel_world / data.gravity, ('Ax', 'Ay', 'Az'), 'g', tv)
+    return draw_panels(data, out_dir, acceleration_panels(data))
 
 
 def angular_rate(data: ReportData, out_dir: Path) -> str:
-    return _three_rows(data, out_dir, 'angular_rate.png', angular_rate_title(data),
-                       np.degrees(data.series.gyro_base),
-                       ('wx (roll)', 'wy (pitch)', 'wz (yaw)'), 'deg/s', None)
+    return draw_panels(data, out_dir, angular_rate_panels(data))
 
 
 def _cumtrapz(t: np.ndarray, y: np.ndarray, y0: float) -> np.ndarray:
@@ -205,7 +224,8 @@ def _cumtrapz(t: np.ndarray, y: np.ndarray, y0: float) -> np.ndarray:
 
 
 def gravity_removal(data: ReportData, out_dir: Path) -> str | None:
-    """Vertical acceleration, velocity, displacement with and without gravity removal."""
+    """Vertical acceleration, velocity, displacement with and without gravity removal (world
+    z of the report's frame: up in REP-103, down in J211)."""
     s = data.series
     if s.specific_force_base is None:
         return None
@@ -215,22 +235,24 @@ def gravity_removal(data: ReportData, out_dir: Path) -> str | None:
     z_without = _cumtrapz(s.t, v_without, float(s.position_world[0, 2]))
     t, k = _tstride(s.t)
     fig, axs = plt.subplots(3, 1, figsize=(9, 7.2), sharex=True, layout='constrained')
-    g = data.gravity
-    rows = ((axs[0], s.accel_world[:, 2] / g, f_world_z / g, 'vertical acceleration (g)'),
-            (axs[1], s.velocity_world[:, 2], v_without, 'vertical velocity (m/s)'),
-            (axs[2], s.position_world[:, 2], z_without, 'vertical displacement (m)'))
-    for ax, with_g, without_g, label in rows:
+    g, up, tag = data.gravity, data.text.up, data.text.world_tag
+    rows = ((axs[0], s.accel_world[:, 2] / g, f_world_z / g, f'Az, {tag} (g)'),
+            (axs[1], s.velocity_world[:, 2], v_without, f'Vz, {tag} (m/s)'),
+            (axs[2], s.position_world[:, 2], z_without, f'Z, {tag} (m)'))
+    for i, (ax, with_g, without_g, label) in enumerate(rows):
+        draw_marks(ax, data.marks, label=i == 0)
         ax.plot(t, without_g[k], color='tab:orange', lw=1.3, label='gravity left in')
         ax.plot(t, with_g[k], color='tab:blue', lw=1.3, label='gravity removed')
         ax.set_ylabel(label)
         ax.legend(loc='best')
-    axs[1].plot(t, s.velocity_world[0, 2] + g * t, color='0.5', lw=0.9, ls=':',
-                label='v0 + g t')
+    sign = '+' if up > 0 else '-'
+    axs[1].plot(t, s.velocity_world[0, 2] + up * g * t, color='0.5', lw=0.9, ls=':',
+                label=f'v0 {sign} g t')
     axs[1].legend(loc='best')
     axs[-1].set_xlabel(data.time_label)
     fig.align_ylabels(axs)
-    _title(fig, data, 'Vertical CG motion with and without gravity removal '
-                      '(left in: +1 g, velocity grows by g t, displacement by g t^2 / 2)')
+    _title(fig, data, f'Vertical CG motion with and without gravity removal (left in: '
+                      f'{sign}1 g, velocity grows by {sign}g t, displacement by {sign}g t^2 / 2)')
     return _save(fig, out_dir, 'gravity_removal.png')
 
 
@@ -244,6 +266,8 @@ def truth_errors(data: ReportData, out_dir: Path) -> str | None:
     dpos = s.position_world[truth.index] - truth.position_world
     ts = _stride(len(truth.t))
     fig, axs = plt.subplots(2, 1, figsize=(9, 6), sharex=True, layout='constrained')
+    for i, ax in enumerate(axs):
+        draw_marks(ax, data.marks, label=i == 0)
     axs[0].plot(truth.t[ts], att[ts], color='tab:red', lw=1.3,
                 label=f'attitude error (max {att.max():.3g} deg)')
     axs[0].set_ylabel('attitude error (deg)')
@@ -251,7 +275,7 @@ def truth_errors(data: ReportData, out_dir: Path) -> str | None:
     norm = np.linalg.norm(dpos, axis=1)
     for i, axis in enumerate('XYZ'):
         axs[1].plot(truth.t[ts], dpos[ts, i], color=AXIS_COLOURS[i], lw=1.0,
-                    label=f'{axis} error')
+                    label=f'{axis} error, {data.text.world_tag}')
     axs[1].plot(truth.t[ts], norm[ts], color='k', lw=1.4,
                 label=f'|error| (max {norm.max():.3g} m)')
     axs[1].set_ylabel('displacement error (m)')
@@ -272,19 +296,22 @@ def validation(data: ReportData, out_dir: Path, bag) -> str | None:
     names = ('/rollover/validation/integrated_position', '/rollover/validation/predicted_position')
     if not all(name in topics for name in names):
         return None
-    integrated, predicted = (cdr.decode_vector3_stamped(read_topic_raw(bag, name)[1])
-                             for name in names)
-    t = data.series.timing.seconds(integrated.stamps_ns)
-    difference = integrated.vector - predicted.vector
+    first, second = (cdr.decode_vector3_stamped(read_topic_raw(bag, name)[1])
+                     for name in names)
+    integrated, predicted = data.vectors(first.vector), data.vectors(second.vector)
+    t = data.series.timing.seconds(first.stamps_ns)
+    difference = integrated - predicted
     plt = pyplot()
     ts = _stride(len(t))
     fig, axs = plt.subplots(4, 1, figsize=(9, 9), sharex=True, layout='constrained')
+    for i, ax in enumerate(axs):
+        draw_marks(ax, data.marks, label=i == 0)
     for i, axis in enumerate('XYZ'):
-        axs[i].plot(t[ts], predicted.vector[ts, i], color=AXIS_COLOURS[i], lw=1.4,
+        axs[i].plot(t[ts], predicted[ts, i], color=AXIS_COLOURS[i], lw=1.4,
                     label='rigid-body prediction from the CG solution')
-        axs[i].plot(t[ts], integrated.vector[ts, i], color='k', lw=0.9, linestyle=(0, (4, 3)),
+        axs[i].plot(t[ts], integrated[ts, i], color='k', lw=0.9, linestyle=(0, (4, 3)),
                     label="second accelerometer's own double integral")
-        axs[i].set_ylabel(f'{axis} (m)')
+        axs[i].set_ylabel(f'{axis}, {data.text.world_tag} (m)')
         axs[i].legend(loc='upper left', fontsize='small')
     norm = np.linalg.norm(difference, axis=1)
     axs[3].plot(t[ts], norm[ts], color='tab:red', lw=1.3,
@@ -293,7 +320,7 @@ def validation(data: ReportData, out_dir: Path, bag) -> str | None:
     axs[3].set_xlabel(data.time_label)
     axs[3].legend(loc='upper left')
     _title(fig, data, "Validation as in the paper: displacement of the second accelerometer's "
-                      'point, world')
+                      f'point, {data.text.world}')
     return _save(fig, out_dir, 'validation.png')
 
 

@@ -1,9 +1,10 @@
-"""index.html of a report: warnings, summary table, provenance and parameters, data-quality
-flags, the figures."""
+"""index.html of a report: warnings, summary table, detected impacts, provenance and
+parameters, data-quality flags, the figures."""
 from __future__ import annotations
 
+from collections.abc import Sequence
 from html import escape
-from typing import NamedTuple, Sequence
+from typing import NamedTuple
 
 
 class QualityStatus(NamedTuple):
@@ -16,6 +17,27 @@ class QualityStatus(NamedTuple):
 class Figure(NamedTuple):
     file: str
     caption: str
+
+
+class ImpactTable(NamedTuple):
+    """The detected impacts: the rule, the time axis and (number, time s, peak g) rows."""
+
+    rule: str
+    time_label: str
+    rows: Sequence[tuple[str, str, str]]
+
+
+def _impacts(table: ImpactTable | None) -> list[str]:
+    if table is None:
+        return []
+    out = ['<h2>Impacts</h2>', f'<p>{escape(table.rule)}.</p>']
+    if not table.rows:
+        return out + ['<p id="no-impacts">No impact detected.</p>']
+    out.append(f'<table id="impacts"><tr><th>impact</th><th>{escape(table.time_label)}</th>'
+               '<th>peak |specific force| (g)</th></tr>')
+    out += [f'<tr><td class="num">{escape(n)}</td><td class="num">{escape(t)}</td>'
+            f'<td class="num">{escape(g)}</td></tr>' for n, t, g in table.rows]
+    return out + ['</table>']
 
 
 _STYLE = """
@@ -49,13 +71,14 @@ def _warnings(quality: Sequence[QualityStatus] | None) -> list[str]:
 def render_index(title: str, summary: Sequence[tuple[str, str]],
                  quality: Sequence[QualityStatus] | None, figures: Sequence[Figure],
                  notes: Sequence[str] = (), provenance: Sequence[tuple[str, str]] = (),
-                 parameters: Sequence[tuple[str, str]] = ()) -> str:
-    """The page: warnings, summary table, provenance and parameters, data-quality table,
-    then each figure (linked and embedded)."""
+                 parameters: Sequence[tuple[str, str]] = (),
+                 impacts: ImpactTable | None = None) -> str:
+    """The page: warnings, summary table, the impacts, provenance and parameters,
+    data-quality table, then each figure (linked and embedded)."""
     out = ['<!DOCTYPE html>', '<html lang="en"><head><meta charset="utf-8">',
            f'<title>{escape(title)}</title><style>{_STYLE}</style></head><body>',
            f'<h1>{escape(title)}</h1>', *_warnings(quality), '<h2>Summary</h2>',
-           *_table('summary', summary)]
+           *_table('summary', summary), *_impacts(impacts)]
     if provenance:
         out += ['<h2>Provenance (the bag\'s rollover_kinematics record)</h2>',
                 *_table('provenance', provenance)]

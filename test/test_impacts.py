@@ -86,9 +86,9 @@ def test_ringing_is_filtered_away_with_filter_cfc():
     assert detect_impacts(t, force, filter_cfc=60.0).times_s.size == 0
 
 
-@pytest.mark.parametrize('kwargs, word', [({'threshold_g': 0.0}, 'threshold'),
-                                          ({'threshold_g': float('nan')}, 'threshold'),
-                                          ({'min_separation_s': -1.0}, 'separation')])
+@pytest.mark.parametrize('kwargs, word', [({'threshold_g': 0.0}, 'threshold_g'),
+                                          ({'threshold_g': float('nan')}, 'threshold_g'),
+                                          ({'min_separation_s': -1.0}, 'min_separation_s')])
 def test_bad_options_name_themselves(kwargs, word):
     t, force = _at_rest(0.1)
     with pytest.raises(ParamError, match=word):

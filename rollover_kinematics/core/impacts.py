@@ -38,12 +38,14 @@ class Impacts(NamedTuple):
     level_m_s2: float            # the detection level (1 + threshold_g) g, m/s^2
 
 
-def check_impact_options(threshold_g: float, min_separation_s: float) -> None:
-    """ParamError naming the option when a threshold (g) or a separation (s) is unusable."""
+def check_impact_options(threshold_g: float, min_separation_s: float,
+                         names: tuple[str, str] = ('threshold_g', 'min_separation_s')) -> None:
+    """ParamError naming the option (`names`) when a threshold (g) or a separation (s) is
+    unusable."""
     if not (np.isfinite(threshold_g) and threshold_g > 0):
-        raise ParamError(f'impact threshold must be a positive number of g, got {threshold_g!r}')
+        raise ParamError(f'{names[0]} must be a positive number of g, got {threshold_g!r}')
     if not (np.isfinite(min_separation_s) and min_separation_s >= 0):
-        raise ParamError(f'impact separation must be a finite number of s >= 0, got '
+        raise ParamError(f'{names[1]} must be a finite number of s >= 0, got '
                          f'{min_separation_s!r}')
 
 

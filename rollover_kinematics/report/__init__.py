@@ -322,7 +322,8 @@ def write_report(bag, out_dir, *, truth_bag=None, overwrite: bool = False,
     if not filmstrip_step_s > 0:
         raise ReportError(f'--filmstrip-step must be positive, got {filmstrip_step_s}')
     frame = frame_name(frame)
-    check_impact_options(impact_threshold_g, impact_separation_s)
+    check_impact_options(impact_threshold_g, impact_separation_s,
+                         ('--impact-threshold', '--impact-separation'))
     check_output(out_dir, (bag, truth_bag), overwrite, _not_a_report_dir)
     parent = out_dir.parent
     if not parent.is_dir():

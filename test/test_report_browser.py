@@ -78,8 +78,12 @@ def _check(url: str, *args: str) -> tuple[subprocess.CompletedProcess, dict]:
 
 
 def test_report_renders_in_chromium(served):
+    """Every image loads, with its pixels; the summary and the impact table (the dolly's
+    first impact, 0.55 s, in this 1 s record) are there; every figure has its caption."""
     directory, url = served
-    proc, page = _check(f'{url}/index.html', '--table', 'table#summary')
+    proc, page = _check(f'{url}/index.html', '--table', 'table#summary',
+                        '--count', 'table#impacts', '--count', 'table#impacts tr',
+                        '--count', 'figure img', '--count', 'figcaption')
     assert proc.returncode == 0, proc.stderr[-3000:]
     figures = sorted(p.name for p in directory.glob('*.png'))
     print(f'\nChromium {page["browser"]}: {len(page["images"])} images, all loaded; '
@@ -90,6 +94,13 @@ def test_report_renders_in_chromium(served):
                for i in page['images'])
     assert page['tables'] == 1 and page['title'].startswith('Rollover reconstruction report')
     assert re.search(r'Summary\s', page['text']) and 'Data quality' in page['text']
+    counts = page['counts']
+    assert counts['table#impacts'] == 1
+    assert counts['table#impacts tr'] == 2                  # the header and one impact
+    assert re.search(r'Impacts\s+peaks of \|specific force\| above 3 g', page['text'])
+    assert re.search(r'impact\s+time \(s from the first sample[^)]*\)\)\s+peak '
+                     r'\|specific force\| \(g\)\s+1\s+0\.5[45]\d\d\s+1\d\.\d\d', page['text'])
+    assert counts['figure img'] == len(figures) == counts['figcaption']
 
 
 def test_the_check_sees_a_missing_image_and_a_script_error(served, tmp_path):

@@ -1,9 +1,10 @@
 // A page in a real browser: playwright-core driving an installed Chromium (no download).
-// Usage: node check-page.mjs URL [--table SELECTOR] [--screenshot FILE.png]
+// Usage: node check-page.mjs URL [--table SELECTOR] [--count SELECTOR ...] [--screenshot FILE.png]
 // Checks that the page loads (HTTP < 400), every <img> has loaded (lazy ones are scrolled
 // into view first), no console error, page error or failed request happened (Chromium's
 // own /favicon.ico request is ignored) and at least one element matches SELECTOR
-// (default "table"). Prints one JSON summary line; exit 1 on any problem, 2 on bad usage.
+// (default "table"). Each --count SELECTOR adds how many elements match it to "counts".
+// Prints one JSON summary line; exit 1 on any problem, 2 on bad usage.
 // The browser: $CHROMIUM_PATH, else /usr/bin/chromium or /usr/lib/chromium/chromium.
 import { existsSync } from "node:fs";
 import { chromium } from "playwright-core";
@@ -17,10 +18,15 @@ const option = (name, fallback) => {
   return value;
 };
 const tableSelector = option("--table", "table");
+const countSelectors = [];
+for (let selector = option("--count"); selector !== undefined; selector = option("--count")) {
+  countSelectors.push(selector);
+}
 const screenshot = option("--screenshot", undefined);
 const url = args[0];
 if (!url) {
-  console.error("usage: node check-page.mjs URL [--table SELECTOR] [--screenshot FILE.png]");
+  console.error("usage: node check-page.mjs URL [--table SELECTOR] [--count SELECTOR ...] " +
+                "[--screenshot FILE.png]");
   process.exit(2);
 }
 const executablePath = process.env.CHROMIUM_PATH
@@ -73,8 +79,10 @@ try {
   }
   const tables = await page.locator(tableSelector).count();
   if (tables === 0) problems.push(`nothing matches ${tableSelector}`);
+  const counts = {};
+  for (const selector of countSelectors) counts[selector] = await page.locator(selector).count();
   summary = { url, browser: browser.version(), title: await page.title(), images,
-              tables, text: (await page.locator("body").innerText()).slice(0, 4000) };
+              tables, counts, text: (await page.locator("body").innerText()).slice(0, 4000) };
   if (screenshot) await page.screenshot({ path: screenshot, fullPage: true });
 } finally {
   await browser.close();

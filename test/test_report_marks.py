@@ -165,7 +165,7 @@ def test_j211_data_are_the_rep103_data_with_y_and_z_negated(curb):
     np.testing.assert_allclose(j211.series.q_world_base,
                                flu.series.q_world_base * np.array([1, 1, -1, -1]), atol=1e-12)
     assert j211.text.axes.startswith('SAE J211') and j211.text.up == -1.0
-    assert j211.marks == flu.marks                      # times do not depend on the frame
+    assert j211.marks is flu.marks                      # times do not depend on the frame
 
 
 def test_the_j211_report_says_its_frame(curb, tmp_path):

@@ -5,6 +5,10 @@ file name. matplotlib is imported here only (a dependency of `report` alone). Ti
 from the test's T0 when the bag's provenance knows it (else from the first sample; the axis
 label says which); the filter classes in the titles are those of the bag's recorded
 parameters (io/provenance.py). Each PNG carries its title as its 'Title' text chunk.
+Every time-series figure shades the bias window and marks the detected impacts
+(report/marks.py); the stacked histories are built as data first (`*_panels`: values,
+truth, labels) in the frame of `ReportData.frame` (report/data.py: rep103 or j211), then
+drawn; the filmstrip is always drawn in REP-103 (its box is FLU, the view z up).
 """
 from __future__ import annotations
 

@@ -52,7 +52,7 @@ GENERATED = ((TOPICS, topic_table), (PARAMS, param_table))
 
 def _section(text: str, markers: tuple[str, str]) -> str:
     begin, end = markers
-    return text.partition(begin + '\n')[2].partition('\n' + end)[0]
+    return text.partition(begin)[2].partition(end)[0].strip('\n')
 
 
 def test_readme_topic_table_is_generated_from_outputs():
@@ -112,8 +112,9 @@ def test_readme_commands_use_existing_options():
 def write() -> None:
     text = README.read_text()
     for (begin, end), generate in GENERATED:
-        head, _, rest = text.partition(begin + '\n')
-        _, _, tail = rest.partition('\n' + end)
+        head, found, rest = text.partition(begin)
+        _, found_end, tail = rest.partition(end)
+        assert found and found_end, f'README.md lacks the markers {begin} ... {end}'
         text = f'{head}{begin}\n{generate()}\n{end}{tail}'
     README.write_text(text)
 

@@ -17,9 +17,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from test_foxglove_consuming import topic_table  # noqa: E402
+from test_foxglove_consuming import topic_table
 
-from rollover_kinematics.core.params import PARAM_DESCRIPTIONS, ReconstructionParams  # noqa: E402
+from rollover_kinematics.core.params import PARAM_DESCRIPTIONS, ReconstructionParams
 
 README = Path(__file__).resolve().parents[1] / 'README.md'
 TOPICS = ('<!-- topics: generated from io/outputs.OUTPUTS by test/test_readme.py -->',

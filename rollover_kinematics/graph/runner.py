@@ -215,7 +215,10 @@ class Graph:
             else causes[0]
         code = codes[name]
         status = 2 if code == 2 else 1
-        return RunError(f'node {name} {exit_text(code)}: {self.last_error(name)}', status)
+        # a killed node printed no reason: its last line (any INFO) is not quoted as one
+        reason = self.last_error(name, any_line=code is None or code >= 0)
+        return RunError(f'node {name} {exit_text(code)}' + (f': {reason}' if reason else ''),
+                        status)
 
     def _note_shm(self, force: bool = False) -> None:
         """Remember the shared-memory segments of the running nodes (to clean up after a
@@ -241,9 +244,10 @@ class Graph:
             return True
         return False
 
-    def last_error(self, name: str) -> str:
+    def last_error(self, name: str, any_line: bool = True) -> str:
         """The node's one-line reason: its last '<prog>: error: reason' line (run_main
-        prints it last), else its last line mentioning an error, else its last line."""
+        prints it last), else its last line mentioning an error, else (`any_line`) its
+        last line, or ''."""
         pump = self.pumps.get(name)
         if pump is not None and self.procs[name].poll() is not None:
             pump.join(timeout=5.0)       # the rest of its output
@@ -255,6 +259,8 @@ class Graph:
         for line in reversed(lines):
             if 'error' in line.lower() or 'Error' in line:
                 return line.strip()
+        if not any_line:
+            return ''
         return lines[-1].strip() if lines else '(no output)'
 
     def stop(self) -> None:

@@ -12,8 +12,8 @@ Data quality (core.quality.StreamRepair, the offline rules): gaps up to max_gap_
 bridged by linear interpolation and the bridged samples are published flagged as no
 measurement (angular_velocity_covariance[0] = linear_acceleration_covariance[0] = -1) so
 that the integrator integrates across them but does not output them; non-finite values
-are interpolated; what offline is an error (duplicate stamps, gaps too long, ...) is a
-problem here (logged, exit status 1). Findings go to /diagnostics
+are interpolated; what offline is an error (duplicate stamps, gaps too long, ...) is
+refused here too (logged, one line naming the topic, exit status 2). Findings go to /diagnostics
 (diagnostic_msgs/DiagnosticArray) as they happen, and at the end of the stream also to
 /rollover/data_quality (transient-local), which the recorder stores.
 """

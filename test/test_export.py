@@ -298,6 +298,10 @@ def test_without_t0_exports_count_from_the_first_sample_and_say_so(bags, tmp_pat
     assert header[2].startswith('t_s: s from the first sample (2026-01-01T00:00:00Z): the bag '
                                 'records no T0')
     assert 'T0: not known (no import record in the input)' in header
+    stamp = int(series.stamps_ns[0])
+    assert f'first sample stamp: {stamp} ns (t_s = 0.0)' in header       # no numpy repr
+    madymo = _export(tmp_path, rec, 'a.xml', '--format', 'madymo').read_text()
+    assert f'first sample stamp: {stamp} ns = time 0.0 s' in madymo
     bare = series._replace(provenance=None, time=None)        # a bag without any record
     ex.write_csv(bare, tmp_path / 'b.csv')
     text = (tmp_path / 'b.csv').read_text()

@@ -442,7 +442,7 @@ def write_csv(series: ResultSeries, path: Path | str, *, angles: str = 'deg',
         'rollover_kinematics CSV export of a reconstruction (Hu, Neal-Sturgess & Hassan 2006)',
         f'source bag: {series.source}',
         f't_s: {series.timing.text}',
-        f'first sample stamp: {int(series.stamps_ns[0])} ns (t_s = {series.t[0]!r})',
+        f'first sample stamp: {int(series.stamps_ns[0])} ns (t_s = {float(series.t[0])!r})',
         *header_lines(series.provenance),
         f'samples: {len(idx)} of {len(series.t)}'
         + ('' if len(idx) == len(series.t) else ' (every Nth sample, the last one kept; '
@@ -510,7 +510,7 @@ def write_madymo(series: ResultSeries, path: Path | str, *, indices: np.ndarray 
         'between the reference space and the vehicle body, as the paper fed MADYMO.',
         f'source bag: {series.source}',
         f'time: {series.timing.text}',
-        f'first sample stamp: {int(series.stamps_ns[0])} ns = time {series.t[0]!r} s',
+        f'first sample stamp: {int(series.stamps_ns[0])} ns = time {float(series.t[0])!r} s',
         *header_lines(series.provenance),
         f'samples: {len(idx)} of {len(series.t)}'
         + ('' if len(idx) == len(series.t) else ' (every Nth sample, last kept, no filtering)'),

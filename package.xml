@@ -23,6 +23,9 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-ruamel.yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- rosbags, mcap and foxglove-sdk have no rosdep keys: pip installs them from
+       setup.py's install_requires (`pip install -e .`, or `rosdep` then pip on a ROS
+       install); the ROS packages above are never pip requirements. -->
 
   <test_depend>python3-pytest</test_depend>
 

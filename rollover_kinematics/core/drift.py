@@ -142,51 +142,109 @@ class Corrected(NamedTuple):
     correction: EndCorrection
 
 
-def _survey_step(elapsed: np.ndarray, i0: int, i1: int, survey: np.ndarray,
-                 velocity: np.ndarray, accel: np.ndarray, position_end: np.ndarray):
-    """Step 2 in place on velocity and accel; returns (r, 6 c / T^2)."""
-    span = elapsed[i0:i1 + 1]
-    T = span[-1] - span[0]
-    s = (span - span[0]) / T
-    shape = 6.0 / T * s * (1.0 - s)
-    integral = float(np.sum(0.5 * np.diff(span) * (shape[1:] + shape[:-1])))
-    residual = position_end - survey
-    c = residual / integral
-    velocity[i0:i1 + 1] -= shape[:, None] * c
-    accel[i0:i1] -= (6.0 / T ** 2 * (1.0 - 2.0 * s[:-1]))[:, None] * c
-    return residual, 6.0 / T ** 2 * c
+class DriftPlan(NamedTuple):
+    """Steps 1 and 2 of the module text as their constants, to correct a record chunk by
+    chunk (`correct`): the same arithmetic, sample by sample, as on the whole record."""
+
+    i0: int                          # the event's first sample (end of the bias window)
+    i1: int                          # the end window's first sample
+    i2: int                          # its last sample
+    start_s: float                   # t0 = elapsed[i0]
+    end_s: float                     # t1 = elapsed[i1]
+    length_s: float                  # T = t1 - t0
+    accel_bias: np.ndarray           # (3,) b = v(t1) / T
+    velocity_end: np.ndarray         # (3,) v(t2) as integrated, removed after the window
+    velocity_window: np.ndarray      # (3,) v(t1) as integrated
+    survey_c: np.ndarray | None = None   # (3,) c of step 2 (final_position_world)
+
+    @property
+    def survey_accel_m_s2(self) -> np.ndarray:
+        """Step 2's acceleration at t0, 6 c / T^2."""
+        assert self.survey_c is not None
+        return 6.0 / self.length_s ** 2 * self.survey_c
+
+    def correct(self, start: int, elapsed: np.ndarray, velocity: np.ndarray,
+                accel: np.ndarray) -> None:
+        """Steps 1 (and 2) in place on the samples start, start + 1, ... of a chunk:
+        `elapsed` their s from the first sample, `velocity` and `accel` (n, 3) world."""
+        n = len(elapsed)
+
+        def span(lo: int, hi: int) -> slice:
+            return slice(min(max(lo - start, 0), n), min(max(hi - start, 0), n))
+        event, before = span(self.i0, self.i1 + 1), span(self.i0, self.i1)
+        velocity[event] -= (elapsed[event] - self.start_s)[:, None] * self.accel_bias
+        accel[before] -= self.accel_bias
+        velocity[span(self.i1, self.i2 + 1)] = 0.0
+        accel[span(self.i1, self.i2 + 1)] = 0.0
+        velocity[span(self.i2 + 1, start + n)] -= self.velocity_end
+        if self.survey_c is None:
+            return
+        s = (elapsed[event] - self.start_s) / self.length_s
+        velocity[event] -= (6.0 / self.length_s * s * (1.0 - s))[:, None] * self.survey_c
+        s = s[:before.stop - before.start]
+        accel[before] -= (6.0 / self.length_s ** 2 * (1.0 - 2.0 * s))[:, None] * self.survey_c
+
+    def with_survey(self, elapsed: np.ndarray, survey: np.ndarray,
+                    position_end: np.ndarray) -> tuple[DriftPlan, np.ndarray]:
+        """Step 2 from step 1's displacement at t2 (`position_end`, re-integrated): (the
+        plan with c, the residual r = p1(t2) - p_s). `elapsed`: the whole record's."""
+        span = elapsed[self.i0:self.i1 + 1]
+        T = span[-1] - span[0]
+        s = (span - span[0]) / T
+        shape = 6.0 / T * s * (1.0 - s)
+        integral = float(np.sum(0.5 * np.diff(span) * (shape[1:] + shape[:-1])))
+        residual = position_end - survey
+        return self._replace(survey_c=residual / integral), residual
+
+    def correction(self, window: EndWindow, gravity: float) -> EndCorrection:
+        """What step 1 changes (EndCorrection, without the survey)."""
+        return EndCorrection(window.window_s, window.detected,
+                             (self.start_s, self.end_s),
+                             self.velocity_window.copy(), self.accel_bias,
+                             self.velocity_end - self.velocity_window, float(gravity))
 
 
-def correct_drift(t_s: np.ndarray, accel_world: np.ndarray, velocity_world: np.ndarray,
-                  position_world: np.ndarray, bias_end_s: float, window: EndWindow,
-                  survey_m: tuple[float, ...] = (), gravity: float = 9.80665) -> Corrected:
-    """Steps 1 and (with `survey_m`) 2 of the module text on whole records (N, 3)."""
-    elapsed = np.asarray(t_s, dtype=float) - float(t_s[0])
+def event_indices(elapsed: np.ndarray, bias_end_s: float, window: EndWindow
+                  ) -> tuple[int, int, int]:
+    """(i0, i1, i2): the event's first sample, the end window's first and last."""
     i0 = int(np.searchsorted(elapsed, bias_end_s - 1e-12))
     i1, i2 = window.start, window.stop - 1
     if i1 <= i0:
         raise DataError(f'end_condition rest: the end window starts at {window.window_s[0]:.6g} '
                         f's, not after the bias window ends ({bias_end_s:g} s): no event to '
                         f'correct')
-    v = np.asarray(velocity_world, dtype=float)
+    return i0, i1, i2
+
+
+def drift_plan(elapsed: np.ndarray, i0: int, i1: int, i2: int, velocity_i1: np.ndarray,
+               velocity_i2: np.ndarray) -> DriftPlan:
+    """Step 1's constants from the integrated velocity at t1 and t2."""
     T = elapsed[i1] - elapsed[i0]
-    b = v[i1] / T
-    velocity = v.copy()
-    accel = np.array(accel_world, dtype=float)
-    velocity[i0:i1 + 1] -= (elapsed[i0:i1 + 1] - elapsed[i0])[:, None] * b
-    accel[i0:i1] -= b
-    velocity[i1:i2 + 1] = 0.0
-    accel[i1:i2 + 1] = 0.0
-    velocity[i2 + 1:] -= v[i2]
-    position = trapezoid_integral(elapsed, velocity, position_world[0])
-    correction = EndCorrection(window.window_s, window.detected,
-                               (float(elapsed[i0]), float(elapsed[i1])), v[i1].copy(), b,
-                               v[i2] - v[i1], float(gravity))
+    v1 = np.asarray(velocity_i1, dtype=float)
+    return DriftPlan(i0, i1, i2, float(elapsed[i0]), float(elapsed[i1]), float(T), v1 / T,
+                     np.array(velocity_i2, dtype=float), v1.copy())
+
+
+def correct_drift(t_s: np.ndarray, accel_world: np.ndarray, velocity_world: np.ndarray,
+                  position_world: np.ndarray, bias_end_s: float, window: EndWindow,
+                  survey_m: tuple[float, ...] = (), gravity: float = 9.80665) -> Corrected:
+    """Steps 1 and (with `survey_m`) 2 of the module text on whole records (N, 3) (what
+    `DriftPlan.correct` does chunk by chunk)."""
+    elapsed = np.asarray(t_s, dtype=float) - float(t_s[0])
+    i0, i1, i2 = event_indices(elapsed, bias_end_s, window)
+    v = np.asarray(velocity_world, dtype=float)
+    plan = drift_plan(elapsed, i0, i1, i2, v[i1], v[i2])
+
+    def apply(plan: DriftPlan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        velocity, accel = v.copy(), np.array(accel_world, dtype=float)
+        plan.correct(0, elapsed, velocity, accel)
+        return velocity, accel, trapezoid_integral(elapsed, velocity, position_world[0])
+    velocity, accel, position = apply(plan)
+    correction = plan.correction(window, gravity)
     if len(survey_m):
         survey = np.asarray(survey_m, dtype=float)
-        residual, accel_at_t0 = _survey_step(elapsed, i0, i1, survey, velocity, accel,
-                                             position[i2])
+        plan, residual = plan.with_survey(elapsed, survey, position[i2])
+        velocity, accel, position = apply(plan)
         correction = correction._replace(survey=SurveyCorrection(
-            survey, np.asarray(position_world[i2]) - survey, residual, accel_at_t0))
-        position = trapezoid_integral(elapsed, velocity, position_world[0])
+            survey, np.asarray(position_world[i2]) - survey, residual, plan.survey_accel_m_s2))
     return Corrected(accel, velocity, position, np.asarray(accel_world) - accel, correction)

@@ -1,18 +1,25 @@
 """The whole method on arrays: raw -> conditioned -> kinematics (METHOD.md procedure).
 
 `Conditioner` (offset correction + CFC filters) and `KinematicsIntegrator` (attitude,
-gravity removal, velocity, displacement) are streaming state objects; `reconstruct` runs
-both over whole arrays, so the batch command and the nodes compute the same thing.
+gravity removal, velocity, displacement) are streaming state objects, so the batch command
+and the nodes compute the same thing. The batch reconstruction (`reconstruct`, and the
+`reconstruct` command chunk by chunk to its bag) is `prepare_record` over the whole record
+(quality, offsets, the phaseless J211 filter, the at-rest window), then passes of
+KinematicsStream over the conditioned record (core/batch.py).
 Frames: inputs and body outputs in base_link (REP-103 FLU), world outputs in world ENU.
 """
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Iterator
 from typing import NamedTuple
 
 import numpy as np
 
 from rollover_kinematics.core import quaternion as quat
 from rollover_kinematics.core.attitude import AttitudeIntegrator
+from rollover_kinematics.core.batch import (SWEEP_SAMPLES, EndPlan, final_chunks,
+                                            kinematics_of_points, plan_end)
 from rollover_kinematics.core.causal import (DEFAULT_ALIGNMENT, CausalAlignment, History,
                                              causal_alignment, nlerp, predict_attitude,
                                              predict_position, predict_velocity,
@@ -21,15 +28,13 @@ from rollover_kinematics.core.cfc import (CausalCfcFilter, ZeroPhaseCfcStream, c
                                           check_cfc_rate)
 from rollover_kinematics.core.navigation import TrapezoidIntegrator, remove_gravity
 from rollover_kinematics.core.offsets import Offsets, offsets_from_params
-from rollover_kinematics.core.params import ReconstructionParams, point_positions
+from rollover_kinematics.core.params import ReconstructionParams
 from rollover_kinematics.core.plausibility import ALLOW, Finding, check_imu, judge
-from rollover_kinematics.core.points import (PointKinematics, accel_at_cg, angular_acceleration,
-                                             point_kinematics)
+from rollover_kinematics.core.points import PointKinematics, accel_at_cg, angular_acceleration
 from rollover_kinematics.core.quality import QualityReport, inspect_and_repair
-from rollover_kinematics.core.drift import EndCorrection, correct_drift, streaming_end_condition
+from rollover_kinematics.core.drift import EndCorrection, streaming_end_condition
 from rollover_kinematics.core.rest import (EndWindow, RestAttitude, detect_end_window,
-                                           end_rest_attitude, given_end_window,
-                                           start_rest_attitude)
+                                           given_end_window)
 from rollover_kinematics.errors import DataError, ParamError
 
 FILTER_MODES = ('zero_phase', 'causal')
@@ -97,13 +102,12 @@ def condition(samples: ImuSamples, params: ReconstructionParams,
     rate = nominal_rate_hz(samples.stamps_ns) if rate_hz is None else rate_hz
     check_cfc_rate(params.accel_cfc, rate)
     check_cfc_rate(params.gyro_cfc, rate)
-    t_s = stamps_to_seconds(samples.stamps_ns, samples.stamps_ns[0])
-    offsets = offsets_from_params(t_s, samples.gyro, samples.accel, params)
-    corrected = correct_offsets(samples, offsets)
-    conditioned = ImuSamples(samples.stamps_ns,
-                             cfc_filter(corrected.gyro, params.gyro_cfc, rate),
-                             cfc_filter(corrected.accel, params.accel_cfc, rate))
-    return conditioned, offsets
+    offsets = offsets_from_params(stamps_to_seconds(samples.stamps_ns, samples.stamps_ns[0]),
+                                  samples.gyro, samples.accel, params)
+    # correct_offsets, one group at a time (the filter's working arrays are the peak)
+    gyro = cfc_filter(samples.gyro - offsets.gyro_bias, params.gyro_cfc, rate)
+    accel = cfc_filter(samples.accel - offsets.accel_bias, params.accel_cfc, rate)
+    return ImuSamples(samples.stamps_ns, gyro, accel), offsets
 
 
 class KinematicsIntegrator:
@@ -316,33 +320,80 @@ def _select(record, keep: np.ndarray):
     return type(record)(*(field[keep] for field in record))
 
 
-def reconstruct(samples: ImuSamples, params: ReconstructionParams, source: str = 'samples',
-                filter_mode: str = 'zero_phase', alignment: str = DEFAULT_ALIGNMENT
-                ) -> Reconstruction:
-    """The paper's three steps over whole records, after the data-quality rules of
-    core/quality.py (bridged samples are used inside but not returned) and the plausibility
-    checks of core/plausibility.py (a stuck channel or a sample out of range is a DataError
-    unless `allow_stuck` / `allow_out_of_range`; the rest, and the implausible offsets the
-    offset step finds, are `findings`).
+class Prepared(NamedTuple):
+    """The batch reconstruction after its whole-record steps (`prepare_record`): what the
+    chunked passes of core/batch.py run over."""
 
-    `filter_mode` 'causal' gives the causal graph's results without ROS: the streaming
-    `Conditioner` in causal mode and `KinematicsStream` with `alignment` (core/causal.py);
-    `end_condition: rest` needs the end of the record and is refused there.
+    params: ReconstructionParams
+    conditioned: ImuSamples           # offset-corrected and filtered, bridged samples included
+    keep: np.ndarray | None           # bool (M,): the input samples (None: all are)
+    offsets: Offsets
+    rate_hz: float
+    quality: QualityReport
+    findings: tuple[Finding, ...]     # plausibility, then implausible offsets
+    window: EndWindow | None          # the at-rest end window (core/rest.py)
+    window_accel: np.ndarray | None   # its offset-corrected mean specific force, base_link
+    filter_mode: str = 'zero_phase'
+    alignment: str = DEFAULT_ALIGNMENT
+
+    def seconds(self, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """s from the first sample of samples start..stop (bridged ones included)."""
+        stamps = self.conditioned.stamps_ns
+        return stamps_to_seconds(stamps[start:stop], stamps[0])
+
+    @property
+    def output_stamps_ns(self) -> np.ndarray:
+        """The stamps of the results: the input's."""
+        stamps = self.conditioned.stamps_ns
+        return stamps if self.keep is None else stamps[self.keep]
+
+    def sweep(self, samples: int | None = None) -> Iterator[tuple[int, KinematicsChunk]]:
+        """One pass of a new KinematicsStream over the conditioned record, `samples`
+        (default SWEEP_SAMPLES) at a time: (index of the chunk's first sample, its results
+        without body points)."""
+        samples = samples or SWEEP_SAMPLES
+        params = dataclasses.replace(self.params, point_names=(), point_positions_base=())
+        stamps = self.conditioned.stamps_ns
+        q0 = self.offsets.q_world_base0
+        stream = (KinematicsStream(params, q0, stamps[0]) if self.filter_mode == 'zero_phase'
+                  else KinematicsStream(params, q0, stamps[0], 'causal', self.rate_hz,
+                                        self.alignment))
+        done = 0
+        for start in range(0, len(stamps), samples):
+            found = stream.push(_take(self.conditioned, start, start + samples))
+            if found is not None:
+                yield done, found
+                done += len(found.kinematics.stamps_ns)
+        found = stream.finish()
+        if found is not None:
+            yield done, found
+
+
+def prepare_record(stamps_ns: np.ndarray, values: np.ndarray, params: ReconstructionParams,
+                   source: str = 'samples', filter_mode: str = 'zero_phase',
+                   alignment: str = DEFAULT_ALIGNMENT) -> Prepared:
+    """The whole-record steps of the batch reconstruction: the data-quality rules of
+    core/quality.py, the plausibility checks of core/plausibility.py (a stuck channel or a
+    sample out of range is a DataError unless `allow_stuck` / `allow_out_of_range`), the
+    offsets and the filters, the at-rest end window. `values` (N, 6): rates and specific
+    force; pass it as the only reference (a temporary) and it is freed once repaired.
     """
     if filter_mode not in FILTER_MODES:
         raise ParamError(f"filter_mode must be one of {', '.join(FILTER_MODES)}, "
                          f'got {filter_mode!r}')
-    repaired = inspect_and_repair(samples.stamps_ns, np.hstack([samples.gyro, samples.accel]),
-                                  params.max_gap_s, source)
+    holder = [values]
+    del values
+    repaired = inspect_and_repair(stamps_ns, holder.pop(), params.max_gap_s, source)
     full = ImuSamples(repaired.stamps_ns, repaired.values[:, :3], repaired.values[:, 3:])
     allowed = [kind for kind, (name, _) in ALLOW.items() if getattr(params, name)]
-    given = _select(full, repaired.is_input)         # the input, its NaN runs interpolated
+    keep = None if repaired.is_input.all() else repaired.is_input
+    given = full if keep is None else _select(full, keep)   # the input, NaN runs interpolated
     plausibility = judge(check_imu(given.stamps_ns, given.gyro, given.accel,
                                    gravity=params.gravity), source, allowed)
+    del given
     rate = 1.0 / repaired.report.nominal_step_s
     if filter_mode == 'zero_phase':
         conditioned, offsets = condition(full, params, rate)
-        stream = KinematicsStream(params, offsets.q_world_base0, full.stamps_ns[0])
     else:
         streaming_end_condition(params.end_condition, filter_mode)
         conditioner = Conditioner(params, rate, 'causal')
@@ -350,33 +401,18 @@ def reconstruct(samples: ImuSamples, params: ReconstructionParams, source: str =
         conditioned = _concat([c for c in ready if len(c.stamps_ns)])
         assert conditioner.offsets is not None
         offsets = conditioner.offsets
-        stream = KinematicsStream(params, offsets.q_world_base0, full.stamps_ns[0], 'causal',
-                                  rate, alignment)
-    chunks = [c for c in (stream.push(conditioned), stream.finish()) if c is not None]
-    conditioned = _concat([c.conditioned for c in chunks])
-    kinematics = Kinematics(*(np.concatenate(f) for f in zip(*(c.kinematics for c in chunks))))
-    alpha_base = np.concatenate([c.alpha_base for c in chunks])
-    kinematics, end_correction, rest_attitude = rest_conditions(full, kinematics, offsets, params)
-    keep = repaired.is_input
-    if not keep.all():
-        conditioned, kinematics = _select(conditioned, keep), _select(kinematics, keep)
-        alpha_base = alpha_base[keep]
-    return Reconstruction(conditioned, kinematics, offsets, rate, repaired.report, alpha_base,
-                          kinematics_of_points(kinematics, alpha_base, params), end_correction,
-                          rest_attitude, (*plausibility, *offsets.findings))
+    window, window_accel = end_window(full, offsets, params)
+    return Prepared(params, conditioned, keep, offsets, rate, repaired.report,
+                    (*plausibility, *offsets.findings), window, window_accel, filter_mode,
+                    alignment)
 
 
-def rest_conditions(samples: ImuSamples, kin: Kinematics, offsets: Offsets,
-                    params: ReconstructionParams
-                    ) -> tuple[Kinematics, EndCorrection | None, tuple[RestAttitude, ...]]:
-    """The at-rest attitude checks (bias window; end window when the record ends at rest)
-    and, with `end_condition: rest`, the drift correction of core/drift.py.
-
-    `samples` are the raw samples the kinematics `kin` were computed from (same stamps).
-    """
+def end_window(samples: ImuSamples, offsets: Offsets, params: ReconstructionParams
+               ) -> tuple[EndWindow | None, np.ndarray | None]:
+    """The at-rest end window of the raw `samples` (`end_window_s`, or detected: required
+    with `end_condition: rest`) and its offset-corrected mean specific force (the measured
+    side of rest.end_rest_attitude)."""
     t_s = stamps_to_seconds(samples.stamps_ns, samples.stamps_ns[0])
-    warn = params.rest_attitude_warn_deg
-    checks = [start_rest_attitude(offsets, params.gravity, params.bias_window_s, warn)]
     window: EndWindow | None
     if params.end_window_s:
         window = given_end_window(t_s, samples.gyro, samples.accel, offsets, params.gravity,
@@ -384,34 +420,39 @@ def rest_conditions(samples: ImuSamples, kin: Kinematics, offsets: Offsets,
     else:
         window = detect_end_window(t_s, samples.gyro, samples.accel, offsets, params.gravity,
                                    params.end_condition == 'rest', params.bias_window_s[1])
-    if window is not None:
-        checks.append(end_rest_attitude(window, samples.accel, offsets.accel_bias,
-                                        kin.q_world_base, params.gravity, warn))
-    if params.end_condition != 'rest' or window is None:
-        return kin, None, tuple(checks)
-    fixed = correct_drift(t_s, kin.accel_world, kin.velocity_world, kin.position_world,
-                          params.bias_window_s[1], window, params.final_position_world,
-                          params.gravity)
-    rotation = quat.to_rotation_matrix(kin.q_world_base)
-    to_base = 'nji,nj->ni'
-    kin = kin._replace(position_world=fixed.position_world, velocity_world=fixed.velocity_world,
-                       velocity_base=np.einsum(to_base, rotation, fixed.velocity_world),
-                       accel_world=fixed.accel_world,
-                       accel_base=kin.accel_base - np.einsum(to_base, rotation,
-                                                             fixed.accel_removed))
-    return kin, fixed.correction, tuple(checks)
+    if window is None:
+        return None, None
+    span = slice(window.start, window.stop)
+    return window, np.mean(np.asarray(samples.accel[span], dtype=float), axis=0) - \
+        offsets.accel_bias
 
 
-def kinematics_of_points(kin: Kinematics, alpha_base: np.ndarray,
-                         params: ReconstructionParams) -> dict[str, PointKinematics]:
-    """Rigid-body kinematics of each named body point (core/points.py)."""
-    positions = point_positions(params)
-    if not positions:
-        return {}
-    rotation = quat.to_rotation_matrix(kin.q_world_base)
-    return {name: point_kinematics(rotation, kin.position_world, kin.velocity_world,
-                                   kin.accel_base, kin.gyro_base, alpha_base, r)
-            for name, r in positions.items()}
+def reconstruct(samples: ImuSamples, params: ReconstructionParams, source: str = 'samples',
+                filter_mode: str = 'zero_phase', alignment: str = DEFAULT_ALIGNMENT
+                ) -> Reconstruction:
+    """The paper's three steps over whole records, after the data-quality rules of
+    core/quality.py (bridged samples are used inside but not returned) and the plausibility
+    checks of core/plausibility.py (a stuck channel or a sample out of range is a DataError
+    unless `allow_stuck` / `allow_out_of_range`; the rest, and the implausible offsets the
+    offset step finds, are `findings`): `prepare_record`, then core/batch.py's passes, their
+    chunks joined (the `reconstruct` command writes them instead).
+
+    `filter_mode` 'causal' gives the causal graph's results without ROS: the streaming
+    `Conditioner` in causal mode and `KinematicsStream` with `alignment` (core/causal.py);
+    `end_condition: rest` needs the end of the record and is refused there.
+    """
+    prepared = prepare_record(samples.stamps_ns, np.hstack([samples.gyro, samples.accel]),
+                              params, source, filter_mode, alignment)
+    end: EndPlan = plan_end(prepared)
+    chunks = list(final_chunks(prepared, end))
+    kinematics = Kinematics(*(np.concatenate(f) for f in zip(*(c.kinematics for c in chunks))))
+    points = {name: PointKinematics(*(np.concatenate(f) for f in
+                                      zip(*(c.points[name] for c in chunks))))
+              for name in params.point_names}
+    return Reconstruction(_concat([c.conditioned for c in chunks]), kinematics,
+                          prepared.offsets, prepared.rate_hz, prepared.quality,
+                          np.concatenate([c.alpha_base for c in chunks]), points,
+                          end.correction, end.rest_attitude(), prepared.findings)
 
 
 class Conditioner:

@@ -36,8 +36,13 @@ import numpy as np
 
 from rollover_kinematics.core import quaternion as quat
 from rollover_kinematics.core.cfc import cfc_filter
-from rollover_kinematics.core.drift import (DriftPlan, EndCorrection, SurveyCorrection,
-                                            drift_plan, event_indices)
+from rollover_kinematics.core.drift import (
+    DriftPlan,
+    EndCorrection,
+    SurveyCorrection,
+    drift_plan,
+    event_indices,
+)
 from rollover_kinematics.core.navigation import remove_gravity
 from rollover_kinematics.core.offsets import window_mask
 from rollover_kinematics.core.params import ReconstructionParams, point_positions

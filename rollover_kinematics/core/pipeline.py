@@ -18,23 +18,44 @@ import numpy as np
 
 from rollover_kinematics.core import quaternion as quat
 from rollover_kinematics.core.attitude import AttitudeIntegrator
-from rollover_kinematics.core.batch import (SWEEP_SAMPLES, EndPlan, final_chunks,
-                                            kinematics_of_points, plan_end)
-from rollover_kinematics.core.causal import (DEFAULT_ALIGNMENT, CausalAlignment, History,
-                                             causal_alignment, nlerp, predict_attitude,
-                                             predict_position, predict_velocity,
-                                             rotation_vector_quaternion, steady_past)
-from rollover_kinematics.core.cfc import (CausalCfcFilter, ZeroPhaseCfcStream, cfc_filter,
-                                          check_cfc_rate)
+from rollover_kinematics.core.batch import (
+    SWEEP_SAMPLES,
+    EndPlan,
+    final_chunks,
+    kinematics_of_points,
+    plan_end,
+)
+from rollover_kinematics.core.causal import (
+    DEFAULT_ALIGNMENT,
+    CausalAlignment,
+    History,
+    causal_alignment,
+    nlerp,
+    predict_attitude,
+    predict_position,
+    predict_velocity,
+    rotation_vector_quaternion,
+    steady_past,
+)
+from rollover_kinematics.core.cfc import (
+    CausalCfcFilter,
+    ZeroPhaseCfcStream,
+    cfc_filter,
+    check_cfc_rate,
+)
+from rollover_kinematics.core.drift import EndCorrection, streaming_end_condition
 from rollover_kinematics.core.navigation import TrapezoidIntegrator, remove_gravity
 from rollover_kinematics.core.offsets import Offsets, offsets_from_params
 from rollover_kinematics.core.params import ReconstructionParams
 from rollover_kinematics.core.plausibility import ALLOW, Finding, check_imu, judge
 from rollover_kinematics.core.points import PointKinematics, accel_at_cg, angular_acceleration
 from rollover_kinematics.core.quality import QualityReport, inspect_and_repair
-from rollover_kinematics.core.drift import EndCorrection, streaming_end_condition
-from rollover_kinematics.core.rest import (EndWindow, RestAttitude, detect_end_window,
-                                           given_end_window)
+from rollover_kinematics.core.rest import (
+    EndWindow,
+    RestAttitude,
+    detect_end_window,
+    given_end_window,
+)
 from rollover_kinematics.errors import DataError, ParamError
 
 FILTER_MODES = ('zero_phase', 'causal')

@@ -3,7 +3,8 @@
 Bit for bit: the carried integrals, the end condition's corrections, the end window's
 attitude check and the validation accelerometer against their whole-record functions; the
 reconstruction in one chunk against the default chunks. Within 1e-9 of each field's range:
-`core.pipeline.reconstruct` against `whole_record`, the reconstruction of before the chunks (the whole-record functions
+`core.pipeline.reconstruct` and the bag the `reconstruct` command writes chunk by chunk
+against `whole_record`, the reconstruction of before the chunks (the whole-record functions
 over whole arrays). Chunking the integration itself changes rounding only.
 """
 import dataclasses
@@ -12,19 +13,31 @@ from typing import NamedTuple
 import numpy as np
 import pytest
 
-from rollover_kinematics.core import batch
-from rollover_kinematics.core import pipeline
+from rollover_kinematics.commands.reconstruct import reconstruct_bag
+from rollover_kinematics.commands.simulate import simulate_bag
+from rollover_kinematics.core import batch, pipeline
 from rollover_kinematics.core import quaternion as quat
 from rollover_kinematics.core.constants import DEFAULT_STAMP_BASE_NS
 from rollover_kinematics.core.drift import EndCorrection, correct_drift
 from rollover_kinematics.core.navigation import trapezoid_integral
 from rollover_kinematics.core.params import point_positions
 from rollover_kinematics.core.pipeline import ImuSamples, Kinematics, reconstruct
-from rollover_kinematics.core.points import (PointKinematics, point_kinematics,
-                                             relative_acceleration_base)
-from rollover_kinematics.core.rest import (EndWindow, RestAttitude, detect_end_window,
-                                           end_rest_attitude)
+from rollover_kinematics.core.points import (
+    PointKinematics,
+    point_kinematics,
+    relative_acceleration_base,
+)
+from rollover_kinematics.core.rest import (
+    EndWindow,
+    RestAttitude,
+    detect_end_window,
+    end_rest_attitude,
+)
 from rollover_kinematics.core.validation import PointValidation, validate_point_accelerometer
+from rollover_kinematics.io import cdr
+from rollover_kinematics.io.bag import read_imu, read_topic_raw
+from rollover_kinematics.io.exporters import read_results
+from rollover_kinematics.io.outputs import VALIDATION_TOPIC
 from rollover_kinematics.io.params import default_config_path, load_params
 from rollover_kinematics.sim import DollyScenario, SensorNoise, add_sensor_noise, simulate_dolly
 
@@ -235,3 +248,52 @@ def test_reconstruct_in_chunks_is_the_whole_record_reconstruction(dolly):
     end = found.rest_attitude[-1]
     assert (end.window, end.window_s) == (ref.end_attitude.window, ref.end_attitude.window_s)
     assert_close(end.angle_deg, ref.end_attitude.angle_deg, 'end attitude angle')
+
+
+@pytest.fixture(scope='module')
+def written(tmp_path_factory):
+    """The `reconstruct` command over a simulated bag with every pass and output topic."""
+    work = tmp_path_factory.mktemp('batch-bag')
+    simulate_bag(work / 'sim', 10_000.0, 6.0, 'realistic', seed=3, validation_position=SECOND)
+    params_file = work / 'full.yaml'
+    params_file.write_text(default_config_path('j2114_dolly.yaml').read_text() + f"""---
+/**:
+  ros__parameters:
+    end_condition: rest
+    imu_position_base: {list(LEVER)}
+    point_names: [head]
+    point_positions_base: [-0.3, 0.35, 0.45]
+    validation_accel_topic: /imu/validation
+    validation_accel_position_base: {list(SECOND)}
+""")
+    done = reconstruct_bag(work / 'sim', work / 'out', params_file, '/imu/data_raw', quiet=True)
+    return work, params_file, done
+
+
+def test_the_written_bag_is_the_whole_record_reconstruction(written):
+    work, params_file, done = written
+    params = load_params(params_file)[0]
+    raw = read_imu(work / 'sim', '/imu/data_raw')
+    second = read_imu(work / 'sim', '/imu/validation').linear_acceleration
+    samples = ImuSamples(raw.stamps_ns, raw.angular_velocity, raw.linear_acceleration)
+    ref = whole_record(samples, params, second)
+    series = read_results(work / 'out')
+    np.testing.assert_array_equal(series.stamps_ns, samples.stamps_ns)
+    bag = series.kinematics()
+    for name in CG_FIELDS:
+        assert_close(getattr(bag, name), getattr(ref.kinematics, name), name)
+    assert_close(series.alpha_base, ref.alpha_base, 'alpha_base')
+    head, = series.points
+    assert_close(head.position_world, ref.points['head'].position_world, 'head position')
+    assert (head.velocity_frame, head.accel_frame) == ('base_link', 'world')
+    assert_close(quat.rotate(bag.q_world_base, head.velocity),
+                 ref.points['head'].velocity_world, 'head velocity')
+    assert_close(head.accel, ref.points['head'].accel_world, 'head accel')
+    for kind, expected in (('integrated', ref.validation.integrated_world),
+                           ('predicted', ref.validation.predicted_world)):
+        decoded = cdr.decode_vector3_stamped(
+            read_topic_raw(work / 'out', VALIDATION_TOPIC.format(kind=kind))[1])
+        np.testing.assert_array_equal(decoded.stamps_ns, samples.stamps_ns)
+        assert_close(decoded.vector, expected, kind)
+    assert done.samples == len(samples.stamps_ns)
+    assert_close(done.end_correction.velocity_m_s, ref.end_correction.velocity_m_s, 'drift')

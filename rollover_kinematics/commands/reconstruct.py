@@ -1,34 +1,57 @@
-"""`rollover-kinematics reconstruct`: the method over a whole IMU bag, outputs to a bag."""
+"""`rollover-kinematics reconstruct`: the method over a whole IMU bag, outputs to a bag.
+
+Chunk by chunk (core/batch.py): the IMU topic is read into arrays allocated once; the steps
+that need the whole record (quality, offsets, the phaseless J211 filter, the at-rest window)
+run over them; then each pass integrates the conditioned record SWEEP_SAMPLES at a time, and
+the last one encodes and writes every output topic as it goes (Rosbag2McapWriter). Memory:
+the input and the conditioned record and the filter's working arrays, not the results
+(commands/resources.py). Refused before anything is read: a record the machine has not the
+memory for; before anything is written: header stamps before 1970.
+"""
 from __future__ import annotations
 
 import argparse
 import dataclasses
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 from rollover_kinematics.commands.progress import Progress
+from rollover_kinematics.commands.resources import RECONSTRUCT_BYTES_PER_SAMPLE, check_memory
 from rollover_kinematics.commands.summary import rest_lines
+from rollover_kinematics.core.batch import EndPlan, PointValidationStream, final_chunks, plan_end
+from rollover_kinematics.core.drift import EndCorrection
+from rollover_kinematics.core.offsets import Offsets
 from rollover_kinematics.core.params import ReconstructionParams
-from rollover_kinematics.core.pipeline import (
-    ImuSamples,
-    KinematicsChunk,
-    Reconstruction,
-    reconstruct,
-)
-from rollover_kinematics.core.validation import validate_point_accelerometer
-from rollover_kinematics.errors import RolloverError, add_context
+from rollover_kinematics.core.pipeline import Kinematics, Prepared, prepare_record
+from rollover_kinematics.core.plausibility import Finding
+from rollover_kinematics.core.quality import QualityReport
+from rollover_kinematics.core.rest import RestAttitude
+from rollover_kinematics.core.validation import PointValidation
+from rollover_kinematics.errors import BagError, RolloverError, add_context
 from rollover_kinematics.io import cdr, visual
-from rollover_kinematics.io.bag import read_imu
+from rollover_kinematics.io.bag import ImuValues, read_imu_values, topic_chunks
 from rollover_kinematics.io.diagnostics import data_quality_topic
+from rollover_kinematics.io.exporters import kinematics_from_bag
 from rollover_kinematics.io.fsutil import check_output
-from rollover_kinematics.io.mcap_writer import TopicArrays, write_rosbag2_mcap
-from rollover_kinematics.io.outputs import BASE_FRAME, VALIDATION_TOPIC, WORLD_FRAME, chunk_topics
+from rollover_kinematics.io.import_time import utc_text
+from rollover_kinematics.io.mcap_writer import Rosbag2McapWriter, TopicArrays
+from rollover_kinematics.io.outputs import (
+    BASE_FRAME,
+    DATA_QUALITY_TOPIC,
+    DIAGNOSTIC_ARRAY,
+    VALIDATION_TOPIC,
+    WORLD_FRAME,
+    chunk_topics,
+    output_topics,
+)
 from rollover_kinematics.io.params import load_params
 from rollover_kinematics.io.provenance import METADATA_NAME, bag_record, read_provenance
 
 PROG = 'rollover-kinematics reconstruct'
+VALIDATION_KINDS = ('integrated', 'predicted')
 
 
 def defaults_note() -> str:
@@ -50,91 +73,179 @@ def defaults_note() -> str:
             f'config/j2114_dolly.yaml) needs its parameter file')
 
 
+class ReconstructedBag(NamedTuple):
+    """What `reconstruct_bag` wrote: the figures of its summary (the arrays are in the bag)."""
+
+    path: Path
+    offsets: Offsets
+    sample_rate_hz: float
+    quality: QualityReport
+    end_correction: EndCorrection | None
+    rest_attitude: tuple[RestAttitude, ...]
+    findings: tuple[Finding, ...]
+    samples: int
+
+    @property
+    def kinematics(self) -> Kinematics:
+        """The CG kinematics as written, read back from the bag (exporters.kinematics_from_bag:
+        q_world_base renormalised, velocity_world rotated from the odometry's twist)."""
+        return kinematics_from_bag(self.path)
+
+
 def reconstruct_bag(source: Path, out: Path, params_file: Path | None, imu_topic: str,
                     overwrite: bool = False, quiet: bool = False,
-                    allow: dict[str, bool] | None = None) -> Reconstruction:
-    """Read IMU from `source`, reconstruct, write the outputs to `out`; returns the result.
+                    allow: dict[str, bool] | None = None) -> ReconstructedBag:
+    """Read IMU from `source`, reconstruct, write the outputs to `out` chunk by chunk.
 
     `allow`: parameters set to true over the file's (allow_stuck, allow_out_of_range)."""
     check_output(out, [source, params_file], overwrite)
-    progress = Progress([('reading parameters', 0.05), ('reading IMU', 0.2),
-                         ('reconstructing', 0.3), ('encoding', 0.1), ('writing', 0.35)], quiet)
+    progress = Progress([('reading parameters', 0.02), ('reading IMU', 0.1),
+                         ('filtering, end condition', 0.3), ('reconstructing, writing', 0.58)],
+                        quiet)
     progress.start()
     params, node_values = load_params(params_file)
     params = dataclasses.replace(params, **{k: True for k, v in (allow or {}).items() if v})
     if node_values:
         print(f"note: {params_file}: {', '.join(sorted(node_values))} only affect the streaming "
               f'nodes; reconstruct ignores them', file=sys.stderr)
-    progress.advance()
-    series = read_imu(source, imu_topic)
+    check_memory(f'reconstruct {source} {imu_topic}', topic_chunks(source, imu_topic).count,
+                 RECONSTRUCT_BYTES_PER_SAMPLE)
     record = bag_record('reconstruct', params, source, read_provenance(source))
-    if series.frame_id not in ('base_link', ''):
-        print(f'note: {source} {imu_topic}: frame_id {series.frame_id!r} is taken as the CG '
-              f'body frame (REP-103 axes)', file=sys.stderr)
-    samples = ImuSamples(series.stamps_ns, series.angular_velocity, series.linear_acceleration)
     progress.advance()
     where = f'{source} {imu_topic}'
     try:
-        result = reconstruct(samples, params, where)
+        prepared = _prepare(checked_input(read_imu_values(source, imu_topic), source, imu_topic),
+                            params, where, progress)
+        end = plan_end(prepared)
     except RolloverError as error:
         raise add_context(error, where) from None
     progress.advance()
     if params_file is None:              # once the input is known to be good: one note
         print(defaults_note(), file=sys.stderr)
-    for line in result.quality.lines():
+    for line in prepared.quality.lines():
         print(f'data quality: {where}: {line}', file=sys.stderr)
-    for finding in result.findings:
+    for finding in prepared.findings:
         print(f'{PROG}: warning: {where}: {finding.message}', file=sys.stderr)
-    for line in rest_lines(result.end_correction, result.rest_attitude):
-        print(line, file=sys.stderr)
-    validation_topics = validate_second_accelerometer(source, params, result)
-    topics = chunk_topics(KinematicsChunk(result.conditioned, result.kinematics,
-                                          result.alpha_base, result.points))
-    topics += validation_topics
-    topics.append(data_quality_topic(int(series.stamps_ns[0]), result.quality, result.offsets,
-                                     end_condition=params.end_condition,
-                                     end_correction=result.end_correction,
-                                     rest_attitude=result.rest_attitude,
-                                     gravity=params.gravity,
-                                     plausibility=tuple(f for f in result.findings
-                                                        if f.kind != 'offset')))
-    topics += visual.static_topics(params, int(series.stamps_ns[0]), WORLD_FRAME, BASE_FRAME)
+    validation = second_accelerometer(source, prepared)
+    rest = write_reconstruction(out, prepared, end, validation, record, overwrite)
     progress.advance()
-    write_rosbag2_mcap(out, topics, overwrite=overwrite, metadata={METADATA_NAME: record},
-                       offered_qos=visual.static_qos())
-    progress.advance()
-    return result
+    return ReconstructedBag(out, prepared.offsets, prepared.rate_hz, prepared.quality,
+                            end.correction, rest, prepared.findings,
+                            len(prepared.output_stamps_ns))
 
 
-def validate_second_accelerometer(source: Path, params: ReconstructionParams,
-                                  result: Reconstruction) -> list[TopicArrays]:
-    """The paper's validation when params name a second accelerometer topic: prints the
-    differences at 1, 2, 3 s and returns /rollover/validation/{integrated,predicted}_position."""
+def checked_input(values: ImuValues, source: Path, topic: str) -> ImuValues:
+    """The IMU record, refused when stamped before 1970 (an output bag cannot log it); a
+    note when its frame is not base_link."""
+    stamps = values.stamps_ns
+    if stamps.size and int(stamps.min()) < 0:
+        first = int(stamps[0] if stamps[0] < 0 else stamps[np.argmax(stamps < 0)])
+        raise BagError(f'{source} {topic}: header stamps before 1970: {first} ns '
+                       f'({utc_text(first)}); an output bag cannot log them (MCAP log times '
+                       f'count from 1970-01-01): re-import the record with `rollover-kinematics '
+                       f'import ... --stamp-base` at the date of its T0')
+    if values.frame_id not in ('base_link', ''):
+        print(f'note: {source} {topic}: frame_id {values.frame_id!r} is taken as the CG '
+              f'body frame (REP-103 axes)', file=sys.stderr)
+    return values
+
+
+def _prepare(record: ImuValues, params: ReconstructionParams, where: str,
+             progress: Progress) -> Prepared:
+    """prepare_record with the record's arrays as their only reference (freed when repaired)."""
+    stamps, holder = record.stamps_ns, [record.values]
+    del record
+    progress.advance()
+    return prepare_record(stamps, holder.pop(), params, where)
+
+
+def second_accelerometer(source: Path, prepared: Prepared) -> PointValidationStream | None:
+    """The paper's validation when the parameters name a second accelerometer topic: its
+    record offset-corrected and filtered whole, for the last pass."""
+    params = prepared.params
     if not params.validation_accel_topic:
-        return []
+        return None
     topic = params.validation_accel_topic
-    series = read_imu(source, topic)
+    found = read_imu_values(source, topic, accel_only=True)
     try:
-        validation = validate_point_accelerometer(
-            result.kinematics, result.alpha_base, result.offsets.q_world_base0, params,
-            result.sample_rate_hz, series.stamps_ns, series.linear_acceleration,
-            np.array(params.validation_accel_position_base))
+        return PointValidationStream(params, prepared.offsets.q_world_base0, prepared.rate_hz,
+                                     prepared.output_stamps_ns, found.stamps_ns, found.values)
     except RolloverError as error:
         raise add_context(error, f'{source} {topic}') from None
-    at = (1.0, 2.0, 3.0)
-    figures = ', '.join(f'{d:.4f} m up to {s:g} s'
-                        for s, d in zip(at, validation.difference_at(at)))
-    print(f'validation: {topic} at {list(params.validation_accel_position_base)} m: own double '
-          f'integral vs rigid-body prediction differ by {figures}', file=sys.stderr)
-    if result.end_correction is not None:
-        print('validation: note: the CG solution is drift-corrected (end_condition rest), the '
-              "second accelerometer's own integral is not: the difference includes the CG "
-              'correction', file=sys.stderr)
+
+
+def _validation_topics(validation: PointValidation) -> list[TopicArrays]:
+    """/rollover/validation/{integrated,predicted}_position of a chunk (m, world)."""
     stamps = validation.stamps_ns
     return [TopicArrays(VALIDATION_TOPIC.format(kind=kind), cdr.VECTOR3_STAMPED, stamps,
                         cdr.encode_vector3_stamped(stamps, WORLD_FRAME, vector=values))
-            for kind, values in (('integrated', validation.integrated_world),
-                                 ('predicted', validation.predicted_world))]
+            for kind, values in zip(VALIDATION_KINDS, (validation.integrated_world,
+                                                       validation.predicted_world))]
+
+
+def write_reconstruction(out: Path, prepared: Prepared, end: EndPlan,
+                         validation: PointValidationStream | None, record: dict[str, str],
+                         overwrite: bool) -> tuple[RestAttitude, ...]:
+    """The last pass, written as it goes: every output topic, the validation topics, the
+    viewer's static topics (first, transient-local) and /rollover/data_quality (last, in a
+    chunk of its own, stamped and logged at the first sample); prints the end condition and
+    the validation. Returns the at-rest attitude checks."""
+    params = prepared.params
+    first = int(prepared.output_stamps_ns[0])
+    statics = visual.static_topics(params, first, WORLD_FRAME, BASE_FRAME)
+    qos = visual.static_qos()
+    names = [(t.topic, t.row.msgtype) for t in output_topics(None, params.point_names)
+             if t.row.encode is not None]
+    if validation is not None:
+        names += [(VALIDATION_TOPIC.format(kind=kind), cdr.VECTOR3_STAMPED)
+                  for kind in VALIDATION_KINDS]
+    names += [(item.topic, item.msgtype) for item in statics]
+    with Rosbag2McapWriter(out, overwrite=overwrite) as writer:
+        for topic, msgtype in names[:len(names) - len(statics)]:
+            writer.add_topic(topic, msgtype)
+        writer.add_topic(DATA_QUALITY_TOPIC, DIAGNOSTIC_ARRAY)
+        for topic, msgtype in names[len(names) - len(statics):]:
+            writer.add_topic(topic, msgtype, offered_qos_profiles=qos.get(topic, ()))
+        writer.add_metadata(METADATA_NAME, record)
+        writer.write_batches(statics)
+        for chunk in final_chunks(prepared, end):
+            batches = chunk_topics(chunk)
+            if validation is not None:
+                batches += _validation_topics(validation.push(chunk.kinematics,
+                                                              chunk.alpha_base))
+            writer.write_batches(batches)
+        writer.flush()
+        writer.write_batches([_quality_topic(prepared, end, first)])
+        rest = end.rest_attitude()
+        for line in rest_lines(end.correction, rest):
+            print(line, file=sys.stderr)
+        if validation is not None:
+            _print_validation(params, validation, end.correction is not None)
+    return rest
+
+
+def _quality_topic(prepared: Prepared, end: EndPlan, first: int) -> TopicArrays:
+    params = prepared.params
+    return data_quality_topic(first, prepared.quality, prepared.offsets,
+                              end_condition=params.end_condition,
+                              end_correction=end.correction, rest_attitude=end.rest_attitude(),
+                              gravity=params.gravity,
+                              plausibility=tuple(f for f in prepared.findings
+                                                 if f.kind != 'offset'))
+
+
+def _print_validation(params: ReconstructionParams, validation: PointValidationStream,
+                      corrected: bool) -> None:
+    at = (1.0, 2.0, 3.0)
+    figures = ', '.join(f'{d:.4f} m up to {s:g} s'
+                        for s, d in zip(at, validation.difference_at()))
+    print(f'validation: {params.validation_accel_topic} at '
+          f'{list(params.validation_accel_position_base)} m: own double integral vs '
+          f'rigid-body prediction differ by {figures}', file=sys.stderr)
+    if corrected:
+        print('validation: note: the CG solution is drift-corrected (end_condition rest), the '
+              "second accelerometer's own integral is not: the difference includes the CG "
+              'correction', file=sys.stderr)
 
 
 def run(args: argparse.Namespace) -> int:

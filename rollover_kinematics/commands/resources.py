@@ -3,7 +3,9 @@ before the work starts, so that a record too long for this machine is one line (
 instead of an out-of-memory kill after minutes of work.
 
 The bytes per sample are peak-RSS growth per sample measured with `/usr/bin/time -v` on
-6 s and 30 s records (60 001 and 300 001 samples at 10 kHz) on this 2-core, 24 GB machine.
+this 2-core, 24 GB machine (bench/memory.py: the slope over records of 30 to 300 s at
+10 kHz), with some margin; the chunked commands' figures are those of their whole-record
+arrays only.
 """
 from __future__ import annotations
 
@@ -12,7 +14,7 @@ import os
 from rollover_kinematics.errors import CommandError
 
 SIMULATE_BYTES_PER_SAMPLE = 2_000      # arrays of the truth, noise, five encoded topics
-RECONSTRUCT_BYTES_PER_SAMPLE = 1_900   # the record, its results and the encoded topics
+RECONSTRUCT_BYTES_PER_SAMPLE = 400     # the record, conditioned, the filter's work (294 measured)
 EXPORT_BYTES_PER_SAMPLE = 3_600        # the output topics decoded, the text of the file
 REPORT_BYTES_PER_SAMPLE = 2_200        # the output topics decoded, the figures
 BASE_BYTES = 250_000_000               # the interpreter with numpy, scipy, rosbags loaded

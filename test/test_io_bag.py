@@ -654,3 +654,29 @@ def test_bag_errors(tmp_path: Path) -> None:
         read_imu(bag, '/empty')
     with pytest.raises(BagError, match=r"mixes frame_ids \['imu', 'imu_link'\]"):
         read_imu(bag)
+
+
+def test_read_topics_fields_in_one_pass_equals_read_fields(
+    bags: tuple[Path, Path, list[TopicArrays]], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Several topics in one pass over the MCAP chunks (and topic by topic through
+    rosbags): each one's Fields as read_fields gives them."""
+    from rollover_kinematics.io import bag as bagmod
+    from rollover_kinematics.io.bag import read_fields, read_topics_fields
+
+    for path in bags[:2]:
+        wanted = {item.topic: tuple(p.name for p in cdr.TYPES[item.msgtype].fields)[:2]
+                  for item in bags[2]}
+        assert len(wanted) > 1
+        with monkeypatch.context() as patch:
+            if path == bags[0]:             # the indexed MCAP file: no topic by topic
+                patch.setattr(bagmod, 'read_fields', None)
+            found = read_topics_fields(path, wanted)
+        assert list(found) == list(wanted)
+        for topic, names in wanted.items():
+            one = read_fields(path, topic, names)
+            got = found[topic]
+            assert (got.msgtype, got.strings, got.columns) == (one.msgtype, one.strings,
+                                                              one.columns)
+            np.testing.assert_array_equal(got.stamps_ns, one.stamps_ns)
+            np.testing.assert_array_equal(got.values, one.values)

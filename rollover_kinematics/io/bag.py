@@ -10,12 +10,13 @@ files) with the rosbags Reader. Messages are decoded with the vectorised CDR dec
 (`topic_chunks`) into arrays allocated once from the message count of the bag's index or
 metadata, keeping only the fields asked for: memory is those arrays plus one chunk (no
 list of every message's bytes, no covariance arrays nobody reads). Messages are in log-time
-order, as `read_topic_raw` gives them.
+order, as `read_topic_raw` gives them. `read_topics_fields` does it for several topics in
+one pass over an indexed MCAP file's chunks.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
@@ -37,7 +38,8 @@ from .bag_source import (
 from .cdr import IMU, TYPES, CdrError
 
 __all__ = ['BagError', 'Fields', 'ImuSeries', 'TopicChunks', 'list_topics', 'read_fields',
-           'read_imu', 'read_imu_values', 'read_topic_raw', 'topic_chunks']
+           'read_imu', 'read_imu_values', 'read_topic_raw', 'read_topics_fields',
+           'topic_chunks']
 
 
 class ImuSeries(NamedTuple):
@@ -220,6 +222,61 @@ class Fields(NamedTuple):
                              for p in kind.fields))
 
 
+class _FieldsFiller:
+    """The arrays of `read_fields` for one topic, filled chunk by chunk (`push`)."""
+
+    def __init__(self, path: Path | str, topic: str, msgtype: str, count: int,
+                 fields: Sequence[str]) -> None:
+        kind = TYPES.get(msgtype)
+        if kind is None:
+            raise BagError(f'Topic {topic!r} in bag {path} has type {msgtype}, which '
+                           f'this package does not decode.')
+        self.path, self.topic, self.msgtype, self.kind = path, topic, msgtype, kind
+        widths = {p.name: p.width for p in kind.fields}
+        self.columns, width = {}, 0
+        for name in fields:
+            self.columns[name] = slice(width, width + widths[name])
+            width += widths[name]
+        self.capacity = count or BLOCK_MESSAGES
+        self.log = np.empty(self.capacity, np.int64)
+        self.stamps = np.empty(self.capacity, np.int64)
+        self.values = np.empty((self.capacity, width))
+        self.seen: dict[str, set[str]] = {p.name: set() for p in kind.strings}
+        self.done = 0
+
+    def push(self, times: np.ndarray, payloads: list[bytes]) -> None:
+        """Decode and keep the messages of a chunk (log times int64 ns, CDR payloads)."""
+        if not payloads:
+            return
+        decoded = self.kind.decode(payloads)
+        done, end = self.done, self.done + len(payloads)
+        if end > self.capacity:        # the index or metadata counted too few: grow
+            self.capacity = max(end, 2 * self.capacity)
+            self.log, self.stamps, self.values = (
+                np.resize(a, (self.capacity, *a.shape[1:]))
+                for a in (self.log, self.stamps, self.values))
+        self.log[done:end], self.stamps[done:end] = times, decoded.stamps_ns
+        for name, where in self.columns.items():
+            self.values[done:end, where] = getattr(decoded, name)
+        for name, found in self.seen.items():
+            value = getattr(decoded, name)
+            found.update([value] if isinstance(value, str) else value)
+        self.done = end
+
+    def result(self) -> Fields:
+        """The topic's Fields in log-time order."""
+        if self.done == 0:
+            raise BagError(f'Topic {self.topic!r} in bag {self.path} has no messages.')
+        n = self.done
+        log, stamps, values = self.log[:n], self.stamps[:n], self.values[:n]
+        if np.any(log[1:] < log[:-1]):     # chunks overlap in time: log-time order, stable
+            order = np.argsort(log, kind='stable')
+            stamps, values = stamps[order], values[order]
+        strings = {name: next(iter(v)) if len(v) == 1 else sorted(v)
+                   for name, v in self.seen.items()}
+        return Fields(self.msgtype, stamps, strings, values, self.columns)
+
+
 def read_fields(path: Path | str, topic: str, fields: Sequence[str],
                 msgtype: str | None = None) -> Fields:
     """The float fields `fields` (names of io/cdr's arrays, e.g. 'position') of every
@@ -236,42 +293,46 @@ def read_fields(path: Path | str, topic: str, fields: Sequence[str],
         if reader.count == 0:
             raise BagError(f'Topic {topic!r} in bag {path} has no messages.')
         raise wrong_type(path, topic, reader.msgtype, msgtype)
-    kind = TYPES.get(reader.msgtype)
-    if kind is None:
-        raise BagError(f'Topic {topic!r} in bag {path} has type {reader.msgtype}, which '
-                       f'this package does not decode.')
-    widths = {p.name: p.width for p in kind.fields}
-    columns, width = {}, 0
-    for name in fields:
-        columns[name] = slice(width, width + widths[name])
-        width += widths[name]
-    capacity = reader.count or BLOCK_MESSAGES
-    log, stamps = np.empty(capacity, np.int64), np.empty(capacity, np.int64)
-    values = np.empty((capacity, width))
-    seen: dict[str, set[str]] = {p.name: set() for p in kind.strings}
-    done = 0
+    filler = _FieldsFiller(path, topic, reader.msgtype, reader.count, fields)
     for times, payloads in reader.chunks:
-        decoded = kind.decode(payloads)
-        end = done + len(payloads)
-        if end > capacity:          # the index or metadata counted too few: grow
-            capacity = max(end, 2 * capacity)
-            log, stamps, values = (np.resize(a, (capacity, *a.shape[1:]))
-                                   for a in (log, stamps, values))
-        log[done:end], stamps[done:end] = times, decoded.stamps_ns
-        for name, where in columns.items():
-            values[done:end, where] = getattr(decoded, name)
-        for name, found in seen.items():
-            value = getattr(decoded, name)
-            found.update([value] if isinstance(value, str) else value)
-        done = end
-    if done == 0:
-        raise BagError(f'Topic {topic!r} in bag {path} has no messages.')
-    log, stamps, values = log[:done], stamps[:done], values[:done]
-    if np.any(log[1:] < log[:-1]):     # chunks overlap in time: log-time order, stable
-        order = np.argsort(log, kind='stable')
-        stamps, values = stamps[order], values[order]
-    strings = {name: next(iter(v)) if len(v) == 1 else sorted(v) for name, v in seen.items()}
-    return Fields(reader.msgtype, stamps, strings, values, columns)
+        filler.push(times, payloads)
+    return filler.result()
+
+
+def read_topics_fields(path: Path | str, wanted: Mapping[str, Sequence[str]]
+                       ) -> dict[str, Fields]:
+    """`read_fields` of several topics ({topic: fields}): an indexed MCAP file in one pass
+    over its chunks (each read and CRC-checked once), anything else topic by topic.
+
+    Raises:
+        BagError, CdrError: As `read_fields`.
+
+    """
+    mcap = single_mcap(bag_path(path))
+    index = None
+    if mcap is not None:
+        try:
+            index = IndexedMcap(mcap)
+        except UseRosbags:
+            index = None
+    stats = None if index is None else index.summary.statistics
+    if index is None or stats is None:
+        return {topic: read_fields(path, topic, fields) for topic, fields in wanted.items()}
+    channels: dict[int, int] = {}
+    fillers = []
+    for k, (topic, fields) in enumerate(wanted.items()):
+        ids = index.channels(topic)
+        names = {index.msgtype(cid) for cid in ids}
+        count = sum(int(stats.channel_message_counts.get(c, 0)) for c in ids)
+        if len(names) != 1 or None in names or count == 0:   # read_fields names the problem
+            return {topic: read_fields(path, topic, fields) for topic, fields in wanted.items()}
+        channels.update(dict.fromkeys(ids, k))
+        fillers.append(_FieldsFiller(path, topic, str(names.pop()), count, fields))
+    for found in index.chunks(channels, ', '.join(wanted)):
+        for k, filler in enumerate(fillers):
+            rows = np.flatnonzero(found.which == k)
+            filler.push(found.log_times[rows], [found.payloads[i] for i in rows.tolist()])
+    return {filler.topic: filler.result() for filler in fillers}
 
 
 def _one_frame(path: Path | str, topic: str, found: Fields) -> str:

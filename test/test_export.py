@@ -303,3 +303,52 @@ def test_without_t0_exports_count_from_the_first_sample_and_say_so(bags, tmp_pat
     text = (tmp_path / 'b.csv').read_text()
     assert '# provenance: none recorded in the bag' in text
     assert '# t_s: s from the first sample' in text
+
+
+def whole_table_rows(cols, idx, sep):
+    """The number rows as the exporters wrote them before they wrote by blocks: one table of
+    the whole record, each number its Python repr."""
+    table = np.column_stack([np.asarray(c, dtype=float)[idx] for c in cols]).tolist()
+    return ''.join(sep.join(map(repr, row)) + '\n' for row in table)
+
+
+def test_numbers_are_written_as_their_shortest_repr():
+    table = np.array([[0.0, -0.0, 0.1, 1e-05], [1e16, 0.1 + 0.2, -123456.789, 5e-324],
+                      [np.nan, np.inf, -np.inf, 2.0 ** 0.5]])
+    assert ex.format_rows(table, ',') == ('0.0,-0.0,0.1,1e-05\n'
+                                          '1e+16,0.30000000000000004,-123456.789,5e-324\n'
+                                          'nan,inf,-inf,1.4142135623730951\n')
+    assert ex.format_rows(table[:, :2], ' ') == '0.0 -0.0\n1e+16 0.30000000000000004\nnan inf\n'
+    assert ex.format_rows(np.empty((0, 3)), ',') == ''
+    rng = np.random.default_rng(5)
+    values = rng.normal(size=(500, 7)) * 10.0 ** rng.integers(-20, 20, size=(500, 7))
+    assert ex.format_rows(values, ',') == whole_table_rows(values.T, np.arange(500), ',')
+
+
+@pytest.mark.parametrize('args', [('--format', 'csv'),
+                                  ('--format', 'csv', '--axes', 'j211', '--angles', 'rad'),
+                                  ('--format', 'csv', '--every', '3')])
+def test_csv_rows_by_blocks_are_those_of_the_whole_table(bags, tmp_path, args):
+    """Over more than one block (BLOCK_ROWS): the data rows of the file are those of the
+    whole-table writer over the whole record's columns."""
+    _, rec = bags
+    series = ex.in_axes(ex.read_results(rec), 'j211' if 'j211' in args else 'rep103')
+    assert len(series.t) > ex.BLOCK_ROWS
+    idx = ex.decimation_indices(series.t, 3 if '--every' in args else None)
+    cols = ex.export_columns(series, 'rad' if 'rad' in args else 'deg')
+    lines = _export(tmp_path, rec, 'a.csv', *args).read_text().splitlines(keepends=True)
+    body = [ln for ln in lines if not ln.startswith('#')]
+    assert body[0] == ','.join(c.name for c in cols) + '\n'
+    assert ''.join(body[1:]) == whole_table_rows([c.values for c in cols], idx, ',')
+
+
+def test_madymo_tables_by_blocks_are_those_of_the_whole_table(bags, tmp_path):
+    _, rec = bags
+    series = ex.read_results(rec)
+    text = _export(tmp_path, rec, 'a.xml', '--format', 'madymo', '--with-angles').read_text()
+    idx = np.arange(len(series.t))
+    tables = text.split('<![CDATA[| XI YI |\n')[1:]
+    functions = ex.madymo_functions(series, with_angles=True)
+    assert len(tables) == len(functions) == 10
+    for table, (name, _, values) in zip(tables, functions):
+        assert table.split(']]>')[0] == whole_table_rows([series.t, values], idx, ' '), name

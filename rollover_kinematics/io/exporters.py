@@ -1,8 +1,9 @@
 """Time histories of a reconstruction bag as CSV or as a MADYMO include file.
 
 `read_results` reads the output topics of `reconstruct` (METHOD.md, "Handing results on")
-back into arrays; `to_j211` turns them into SAE J211 axes; `write_csv` and `write_madymo`
-write them. Conventions of the files:
+back into arrays (one pass over the bag, only the fields exported); `to_j211` turns them
+into SAE J211 axes; `write_csv` and `write_madymo` write them BLOCK_ROWS rows at a time
+(`format_rows`). Conventions of the files:
 
 - time: s from the test's time zero T0 when the bag's provenance record knows it (an imported
   test: pre-trigger samples are negative), else s from the first sample; the header says
@@ -27,7 +28,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NamedTuple
+from typing import NamedTuple, TextIO
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -56,6 +57,7 @@ ANGLE_UNITS = ('deg', 'rad')
 MADYMO_RELEASE = 'R2021.1'
 _FLIP = np.array([1.0, -1.0, -1.0])          # 180 deg about x, on vectors
 _R_X180 = np.array([0.0, 1.0, 0.0, 0.0])     # the same rotation as a quaternion
+BLOCK_ROWS = 8192                            # rows computed and written at a time
 
 
 class PointSeries(NamedTuple):
@@ -128,7 +130,7 @@ def read_results(bag: Path | str) -> ResultSeries:
 
     """
     from rollover_kinematics.io import cdr, outputs
-    from rollover_kinematics.io.bag import list_topics, read_topic_raw
+    from rollover_kinematics.io.bag import list_topics, read_topics_fields
 
     topics = list_topics(bag)
     expected = {outputs.ODOMETRY_TOPIC: cdr.ODOMETRY, outputs.ACCEL_TOPIC: cdr.ACCEL_STAMPED,
@@ -145,19 +147,13 @@ def read_results(bag: Path | str) -> ResultSeries:
         if topics[topic][0] != msgtype:
             raise ExportError(f'{bag}: topic {topic} is {topics[topic][0]}, expected {msgtype}')
 
-    def raw(topic):
-        return read_topic_raw(bag, topic)[1]
-
-    try:
-        odom = cdr.decode_odometry(raw(outputs.ODOMETRY_TOPIC))
-        acc = cdr.decode_accel_stamped(raw(outputs.ACCEL_TOPIC))
-        acc_b = cdr.decode_accel_stamped(raw(outputs.ACCEL_BODY_TOPIC))
-        euler = cdr.decode_vector3_stamped(raw(outputs.EULER_TOPIC))
-        imu = None
-        if topics.get(outputs.IMU_FILTERED_TOPIC, ('',))[0] == cdr.IMU:
-            imu = cdr.decode_imu(raw(outputs.IMU_FILTERED_TOPIC))
+    try:   # in one pass, each topic's chosen fields into arrays allocated once
+        found = {topic: fields.arrays() for topic, fields in
+                 read_topics_fields(bag, _wanted_topics(bag, topics)).items()}
     except cdr.CdrError as err:
         raise ExportError(f'{bag}: cannot decode the output topics: {err}') from None
+    odom, acc, acc_b, euler = (found[t] for t in expected)
+    imu = found.get(outputs.IMU_FILTERED_TOPIC)
     _frame(odom.frame_id, outputs.WORLD_FRAME, f'{bag} {outputs.ODOMETRY_TOPIC} header')
     _frame(odom.child_frame_id, outputs.BASE_FRAME, f'{bag} {outputs.ODOMETRY_TOPIC} child')
     _frame(acc.frame_id, outputs.WORLD_FRAME, f'{bag} {outputs.ACCEL_TOPIC}')
@@ -172,17 +168,59 @@ def read_results(bag: Path | str) -> ResultSeries:
     if imu is not None and imu.stamps_ns.shape == stamps.shape and np.all(imu.stamps_ns == stamps):
         specific_force = imu.linear_acceleration
     q = quat.normalize(outputs.wxyz(odom.orientation))
-    points = _read_points(bag, topics, stamps)
+    velocity_world = _rotate(q, odom.linear)
+    points = _read_points(bag, found, stamps)
     record = read_provenance(bag)
     time = time_base(stamps, record)
     return ResultSeries(
         source=str(bag), axes='rep103', stamps_ns=stamps, t=time.seconds(stamps),
         provenance=record, time=time,
         position_world=odom.position, q_world_base=q, rpy=euler.vector,
-        velocity_world=quat.rotate(q, odom.linear), velocity_base=odom.linear,
+        velocity_world=velocity_world, velocity_base=odom.linear,
         accel_world=acc.linear, accel_base=acc_b.linear, gyro_base=odom.angular,
         alpha_base=acc_b.angular, alpha_world=acc.angular,
         specific_force_base=specific_force, points=points)
+
+
+def _wanted_topics(bag: Path | str, topics: dict[str, tuple[str, int]]
+                   ) -> dict[str, tuple[str, ...]]:
+    """{topic: the fields read} of the output topics of `reconstruct` in the bag: the four
+    CG topics, /rollover/imu_filtered, each body point's odometry and acceleration (a point
+    odometry of another type refused)."""
+    from rollover_kinematics.io import cdr, outputs
+
+    wanted = {outputs.ODOMETRY_TOPIC: ('position', 'orientation', 'linear', 'angular'),
+              outputs.ACCEL_TOPIC: ('linear', 'angular'),
+              outputs.ACCEL_BODY_TOPIC: ('linear', 'angular'),
+              outputs.EULER_TOPIC: ('vector',)}
+    if topics.get(outputs.IMU_FILTERED_TOPIC, ('',))[0] == cdr.IMU:
+        wanted[outputs.IMU_FILTERED_TOPIC] = ('linear_acceleration',)
+    for name in _point_names(topics):
+        topic = outputs.POINT_ODOMETRY_TOPIC.format(point=name)
+        if topics[topic][0] != cdr.ODOMETRY:
+            raise ExportError(f'{bag}: topic {topic} is {topics[topic][0]}, expected '
+                              f'{cdr.ODOMETRY}')
+        wanted[topic] = ('position', 'linear')
+        accel_topic = outputs.POINT_ACCEL_TOPIC.format(point=name)
+        if topics.get(accel_topic, ('',))[0] == cdr.ACCEL_STAMPED:
+            wanted[accel_topic] = ('linear',)
+    return wanted
+
+
+def _point_names(topics) -> list[str]:
+    from rollover_kinematics.io.outputs import POINT_ODOMETRY_TOPIC, point_of_topic
+
+    return sorted(filter(None, (point_of_topic(POINT_ODOMETRY_TOPIC, t) for t in topics)))
+
+
+def _rotate(q_world_base: np.ndarray, v_base: np.ndarray) -> np.ndarray:
+    """quat.rotate row by row, BLOCK_ROWS at a time (its rotation matrices are 72 bytes a
+    row)."""
+    out = np.empty(np.shape(v_base))
+    for lo in range(0, len(out), BLOCK_ROWS):
+        rows = slice(lo, lo + BLOCK_ROWS)
+        out[rows] = quat.rotate(q_world_base[rows], v_base[rows])
+    return out
 
 
 def kinematics_from_bag(bag: Path | str) -> Kinematics:
@@ -199,6 +237,8 @@ def _common_stamps(bag, odom, acc, acc_b, euler):
     is cut to the samples every topic has, and that is said on stderr.
     """
     records = (odom, acc, acc_b, euler)
+    if all(np.array_equal(r.stamps_ns, odom.stamps_ns) for r in records[1:]):
+        return records
     common = records[0].stamps_ns
     for record in records[1:]:
         common = np.intersect1d(common, record.stamps_ns)
@@ -217,37 +257,18 @@ def _common_stamps(bag, odom, acc, acc_b, euler):
                  for r in records)
 
 
-def _read_points(bag, topics: dict, stamps: np.ndarray) -> tuple[PointSeries, ...]:
-    """Optional /rollover/points/<name>/odometry (+ /accel) at the CG stamps."""
-    from rollover_kinematics.io import cdr
-    from rollover_kinematics.io.bag import read_topic_raw
-    from rollover_kinematics.io.outputs import (
-        POINT_ACCEL_TOPIC,
-        POINT_ODOMETRY_TOPIC,
-        point_of_topic,
-    )
-    names = sorted(filter(None, (point_of_topic(POINT_ODOMETRY_TOPIC, t) for t in topics)))
+def _read_points(bag, found: dict, stamps: np.ndarray) -> tuple[PointSeries, ...]:
+    """Optional /rollover/points/<name>/odometry (+ /accel) at the CG stamps (`found`: the
+    decoded topics)."""
+    from rollover_kinematics.io.outputs import POINT_ACCEL_TOPIC, POINT_ODOMETRY_TOPIC
+
     out = []
-    for name in names:
+    for name in _point_names(found):
         topic = POINT_ODOMETRY_TOPIC.format(point=name)
-        if topics[topic][0] != cdr.ODOMETRY:
-            raise ExportError(f'{bag}: topic {topic} is {topics[topic][0]}, expected '
-                              f'{cdr.ODOMETRY}')
-        try:
-            odom = cdr.decode_odometry(read_topic_raw(bag, topic)[1])
-            accel_topic = POINT_ACCEL_TOPIC.format(point=name)
-            acc = None
-            if topics.get(accel_topic, ('',))[0] == cdr.ACCEL_STAMPED:
-                acc = cdr.decode_accel_stamped(read_topic_raw(bag, accel_topic)[1])
-        except cdr.CdrError as err:
-            raise ExportError(f'{bag}: cannot decode {topic}: {err}') from None
-        keep = np.isin(odom.stamps_ns, stamps)            # a cut recording: as the CG's
-        odom = type(odom)(*(f[keep] if isinstance(f, np.ndarray) and f.shape[:1] == keep.shape
-                            else f for f in odom))
+        odom, acc = found[topic], found.get(POINT_ACCEL_TOPIC.format(point=name))
+        odom = _at_stamps(odom, stamps)                   # a cut recording: as the CG's
         if acc is not None:
-            keep = np.isin(acc.stamps_ns, stamps)
-            acc = type(acc)(*(f[keep] if isinstance(f, np.ndarray) and f.shape[:1] == keep.shape
-                              else f for f in acc))
+            acc = _at_stamps(acc, stamps)
         if odom.stamps_ns.shape != stamps.shape or np.any(odom.stamps_ns != stamps):
             raise ExportError(f'{bag}: the stamps of {topic} differ from those of the CG')
         _frame(odom.frame_id, 'world', f'{bag} {topic} header')
@@ -259,6 +280,16 @@ def _read_points(bag, topics: dict, stamps: np.ndarray) -> tuple[PointSeries, ..
         out.append(PointSeries(name.replace('/', '_'), odom.position, odom.linear, vframe,
                                accel, aframe))
     return tuple(out)
+
+
+def _at_stamps(record, stamps: np.ndarray):
+    """The rows of a decoded record whose stamps are in `stamps` (all of them when the
+    stamps are the same)."""
+    if np.array_equal(record.stamps_ns, stamps):
+        return record
+    keep = np.isin(record.stamps_ns, stamps)
+    return type(record)(*(f[keep] if isinstance(f, np.ndarray) and f.shape[:1] == keep.shape
+                          else f for f in record))
 
 
 # --------------------------------------------------------------------------- axes
@@ -328,8 +359,11 @@ class Column(NamedTuple):
     values: np.ndarray
 
 
-def export_columns(series: ResultSeries, angles: str = 'deg') -> list[Column]:
-    """The exported columns of `series` (in its axes), in file order."""
+def export_columns(series: ResultSeries, angles: str = 'deg',
+                   roll_unwrapped: np.ndarray | None = None) -> list[Column]:
+    """The exported columns of `series` (in its axes), in file order; `roll_unwrapped`
+    (rad, (N,)): the roll made continuous over the whole record when `series` is a part of
+    it (`series_rows`), else np.unwrap of its roll."""
     if angles not in ANGLE_UNITS:
         raise ExportError(f"angle unit must be deg or rad, got {angles!r}")
     ang = np.degrees if angles == 'deg' else (lambda a: np.asarray(a, dtype=float))
@@ -351,8 +385,9 @@ def export_columns(series: ResultSeries, angles: str = 'deg') -> list[Column]:
     for i, name in enumerate(('roll', 'pitch', 'yaw')):
         cols.append(Column(f'{name}_{tag}', au, f'ZYX {name}, base in world',
                            ang(series.rpy[:, i])))
+    unwrapped = np.unwrap(series.rpy[:, 0]) if roll_unwrapped is None else roll_unwrapped
     cols.append(Column(f'roll_unwrapped_{tag}', au, 'roll unwrapped (continuous through rolls)',
-                       ang(np.unwrap(series.rpy[:, 0]))))
+                       ang(unwrapped)))
     xyz('v', 'm/s', 'm_s', series.velocity_world, 'CG velocity, world')
     xyz('a', 'm/s^2', 'world_m_s2', series.accel_world,
         'CG acceleration, gravity-free, world')
@@ -397,18 +432,42 @@ def _conventions_text(series: ResultSeries) -> list[str]:
     ]
 
 
-def _rows(cols: Sequence[np.ndarray], idx: np.ndarray, sep: str) -> str:
-    """Text rows, numbers as Python repr (shortest string that reads back exactly)."""
-    table = np.column_stack([np.asarray(c, dtype=float)[idx] for c in cols]).tolist()
-    return ''.join(sep.join(map(repr, row)) + '\n' for row in table)
+def format_rows(table: np.ndarray, sep: str) -> str:
+    """Text rows of a (n, k) table, numbers as Python repr (the shortest string that reads
+    back exactly), `sep` between them: the repr of the nested list in one call, its
+    brackets and ', ' turned into line ends and `sep` (a float's repr has neither)."""
+    if len(table) == 0:
+        return ''
+    text = repr(np.asarray(table, dtype=float).tolist())
+    return text[2:-2].replace('], [', '\n').replace(', ', sep) + '\n'
+
+
+def _write_rows(file: TextIO, cols: Sequence[np.ndarray], idx: np.ndarray, sep: str) -> None:
+    """`format_rows` of the rows `idx` of the columns, BLOCK_ROWS at a time."""
+    for lo in range(0, len(idx), BLOCK_ROWS):
+        rows = idx[lo:lo + BLOCK_ROWS]
+        file.write(format_rows(np.column_stack([np.asarray(c, dtype=float)[rows]
+                                                for c in cols]), sep))
+
+
+def series_rows(series: ResultSeries, rows: np.ndarray | slice) -> ResultSeries:
+    """The samples `rows` of every per-sample array of `series` (points included)."""
+    n = len(series.t)
+
+    def take(value):
+        return value[rows] if isinstance(value, np.ndarray) and value.shape[:1] == (n,) \
+            else value
+    points = tuple(type(p)(*(take(f) for f in p)) for p in series.points)
+    return type(series)(*(take(f) for f in series))._replace(points=points)
 
 
 # --------------------------------------------------------------------------- CSV
 def write_csv(series: ResultSeries, path: Path | str, *, angles: str = 'deg',
               indices: np.ndarray | None = None, overwrite: bool = False) -> Path:
     """Write a CSV: `#` header lines, one column-name line, then one row per sample."""
-    cols = export_columns(series, angles)
     idx = np.arange(len(series.t)) if indices is None else np.asarray(indices)
+    roll_unwrapped = np.unwrap(series.rpy[:, 0])
+    cols = export_columns(series_rows(series, slice(0, 1)), angles, roll_unwrapped[:1])
     header = [
         'rollover_kinematics CSV export of a reconstruction (Hu, Neal-Sturgess & Hassan 2006)',
         f'source bag: {series.source}',
@@ -429,7 +488,10 @@ def write_csv(series: ResultSeries, path: Path | str, *, angles: str = 'deg',
     def write(file):
         file.write(''.join(f'# {line}\n' for line in header))
         file.write(','.join(c.name for c in cols) + '\n')
-        file.write(_rows([c.values for c in cols], idx, ','))
+        for lo in range(0, len(idx), BLOCK_ROWS):       # the columns of BLOCK_ROWS rows
+            rows = idx[lo:lo + BLOCK_ROWS]
+            part = export_columns(series_rows(series, rows), angles, roll_unwrapped[rows])
+            file.write(format_rows(np.column_stack([c.values for c in part]), ','))
     return atomic_text_file(path, overwrite, write)
 
 
@@ -515,7 +577,7 @@ def write_madymo(series: ResultSeries, path: Path | str, *, indices: np.ndarray 
             file.write(_comment(desc))
             file.write(f'<FUNCTION.XY ID="{first_id + k}" NAME={quoteattr(name)}>\n')
             file.write('  <TABLE TYPE="XY_PAIR">\n<![CDATA[| XI YI |\n')
-            file.write(_rows([series.t, values], idx, ' '))
+            _write_rows(file, [series.t, values], idx, ' ')
             file.write(']]>\n  </TABLE>\n</FUNCTION.XY>\n')
         file.write('</MADYMO_INCLUDE>\n')
     return atomic_text_file(path, overwrite, write)

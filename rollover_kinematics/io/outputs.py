@@ -277,12 +277,15 @@ def truth_from_messages(odometry: cdr.OdometryArrays, accel: cdr.AccelStampedArr
 
 
 def read_truth(bag: Path | str) -> Truth | None:
-    """Truth topics of a simulated bag, or None when it has none."""
-    from rollover_kinematics.io.bag import list_topics, read_topic_raw
+    """Truth topics of a simulated bag, or None when it has none (read in one pass, only
+    the fields of Truth, into arrays allocated once: io/bag.read_topics_fields)."""
+    from rollover_kinematics.io.bag import list_topics, read_topics_fields
 
     topics = list_topics(bag)
     if TRUTH_ODOMETRY_TOPIC not in topics or TRUTH_ACCEL_TOPIC not in topics:
         return None
-    odometry = cdr.decode_odometry(read_topic_raw(bag, TRUTH_ODOMETRY_TOPIC)[1])
-    accel = cdr.decode_accel_stamped(read_topic_raw(bag, TRUTH_ACCEL_TOPIC)[1])
-    return truth_from_messages(odometry, accel)
+    found = read_topics_fields(bag, {
+        TRUTH_ODOMETRY_TOPIC: ('position', 'orientation', 'linear', 'angular'),
+        TRUTH_ACCEL_TOPIC: ('linear',)})
+    return truth_from_messages(found[TRUTH_ODOMETRY_TOPIC].arrays(),
+                               found[TRUTH_ACCEL_TOPIC].arrays())

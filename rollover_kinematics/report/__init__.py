@@ -63,8 +63,11 @@ def _truth_series(series: ResultSeries, truth_bag):
     truth = read_truth(Path(truth_bag))
     if truth is None:
         return None
-    common, ours, theirs = np.intersect1d(series.stamps_ns, truth.stamps_ns,
-                                          return_indices=True)
+    if np.array_equal(series.stamps_ns, truth.stamps_ns):     # the simulated input bag
+        common = ours = theirs = np.arange(len(series.stamps_ns))
+    else:
+        common, ours, theirs = np.intersect1d(series.stamps_ns, truth.stamps_ns,
+                                              return_indices=True)
     if common.size == 0:
         raise ReportError(f'truth bag {truth_bag} shares no stamps with {series.source}')
     q = quat.normalize(truth.q_world_base[theirs])

@@ -267,14 +267,13 @@ def truth_errors(data: ReportData, out_dir: Path) -> str | None:
 def validation(data: ReportData, out_dir: Path, bag) -> str | None:
     """The paper's validation (section 4.1), when the bag holds it: the second
     accelerometer's own double integral against the rigid-body prediction of its point."""
-    from rollover_kinematics.io import cdr
-    from rollover_kinematics.io.bag import list_topics, read_topic_raw
+    from rollover_kinematics.io.bag import list_topics, read_topics_fields
     topics = list_topics(bag)
     names = ('/rollover/validation/integrated_position', '/rollover/validation/predicted_position')
     if not all(name in topics for name in names):
         return None
-    integrated, predicted = (cdr.decode_vector3_stamped(read_topic_raw(bag, name)[1])
-                             for name in names)
+    found = read_topics_fields(bag, dict.fromkeys(names, ('vector',)))   # in one pass
+    integrated, predicted = (found[name].arrays() for name in names)
     t = data.series.timing.seconds(integrated.stamps_ns)
     difference = integrated.vector - predicted.vector
     plt = pyplot()

@@ -16,7 +16,7 @@ from rollover_kinematics.io.fsutil import check_output
 def run(args: argparse.Namespace) -> int:
     check_output(args.output, [args.input], args.force)
     try:
-        series = ex.in_axes(ex.read_results(args.input), args.axes)
+        series = ex.in_axes(ex.read_results(args.input, specific_force=False), args.axes)
         idx = ex.decimation_indices(series.t, args.every, args.rate)
         if args.format == 'csv':
             ex.write_csv(series, args.output, angles=args.angles, indices=idx,

@@ -121,8 +121,9 @@ def _frame(value, expected: str, where: str) -> None:
                           '(not an output of `reconstruct`?)')
 
 
-def read_results(bag: Path | str) -> ResultSeries:
-    """Read the output topics of `reconstruct` from a bag (directory or .mcap).
+def read_results(bag: Path | str, specific_force: bool = True) -> ResultSeries:
+    """Read the output topics of `reconstruct` from a bag (directory or .mcap);
+    /rollover/imu_filtered (`specific_force_base`) only with `specific_force`.
 
     Raises:
         ExportError: Not a reconstruction bag, a topic missing or inconsistent.
@@ -149,7 +150,7 @@ def read_results(bag: Path | str) -> ResultSeries:
 
     try:   # in one pass, each topic's chosen fields into arrays allocated once
         found = {topic: fields.arrays() for topic, fields in
-                 read_topics_fields(bag, _wanted_topics(bag, topics)).items()}
+                 read_topics_fields(bag, _wanted_topics(bag, topics, specific_force)).items()}
     except cdr.CdrError as err:
         raise ExportError(f'{bag}: cannot decode the output topics: {err}') from None
     odom, acc, acc_b, euler = (found[t] for t in expected)
@@ -182,18 +183,18 @@ def read_results(bag: Path | str) -> ResultSeries:
         specific_force_base=specific_force, points=points)
 
 
-def _wanted_topics(bag: Path | str, topics: dict[str, tuple[str, int]]
-                   ) -> dict[str, tuple[str, ...]]:
+def _wanted_topics(bag: Path | str, topics: dict[str, tuple[str, int]],
+                   specific_force: bool) -> dict[str, tuple[str, ...]]:
     """{topic: the fields read} of the output topics of `reconstruct` in the bag: the four
-    CG topics, /rollover/imu_filtered, each body point's odometry and acceleration (a point
-    odometry of another type refused)."""
+    CG topics, /rollover/imu_filtered (with `specific_force`), each body point's odometry
+    and acceleration (a point odometry of another type refused)."""
     from rollover_kinematics.io import cdr, outputs
 
     wanted = {outputs.ODOMETRY_TOPIC: ('position', 'orientation', 'linear', 'angular'),
               outputs.ACCEL_TOPIC: ('linear', 'angular'),
               outputs.ACCEL_BODY_TOPIC: ('linear', 'angular'),
               outputs.EULER_TOPIC: ('vector',)}
-    if topics.get(outputs.IMU_FILTERED_TOPIC, ('',))[0] == cdr.IMU:
+    if specific_force and topics.get(outputs.IMU_FILTERED_TOPIC, ('',))[0] == cdr.IMU:
         wanted[outputs.IMU_FILTERED_TOPIC] = ('linear_acceleration',)
     for name in _point_names(topics):
         topic = outputs.POINT_ODOMETRY_TOPIC.format(point=name)
@@ -214,8 +215,7 @@ def _point_names(topics) -> list[str]:
 
 
 def _rotate(q_world_base: np.ndarray, v_base: np.ndarray) -> np.ndarray:
-    """quat.rotate row by row, BLOCK_ROWS at a time (its rotation matrices are 72 bytes a
-    row)."""
+    """quat.rotate BLOCK_ROWS rows at a time (its rotation matrices: 72 bytes a row)."""
     out = np.empty(np.shape(v_base))
     for lo in range(0, len(out), BLOCK_ROWS):
         rows = slice(lo, lo + BLOCK_ROWS)

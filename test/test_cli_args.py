@@ -68,3 +68,33 @@ def test_version(capsys):
     assert info.value.code == 0
     out = capsys.readouterr().out
     assert out.startswith('rollover-kinematics ') and out.count('\n') == 1
+
+
+@pytest.fixture(scope='module')
+def small_reconstruction(tmp_path_factory):
+    """A 0.5 s simulated record and its reconstruction."""
+    from rollover_kinematics.commands.reconstruct import reconstruct_bag
+    from rollover_kinematics.commands.simulate import simulate_bag
+    from rollover_kinematics.io.params import default_config_path
+
+    work = tmp_path_factory.mktemp('small')
+    simulate_bag(work / 'sim', 10_000.0, 0.5, 'none', 0)
+    reconstruct_bag(work / 'sim', work / 'rec', default_config_path(), '/imu/data_raw',
+                    quiet=True)
+    return work / 'sim', work / 'rec'
+
+
+@pytest.mark.parametrize('command', ['reconstruct', 'export', 'report'])
+def test_batch_commands_refuse_a_record_the_memory_cannot_hold(
+        small_reconstruction, tmp_path, capsys, monkeypatch, command):
+    """The estimate (samples x bytes per sample of the command) against the memory
+    available, before anything is read or written."""
+    sim, rec = small_reconstruction
+    monkeypatch.setattr(resources, 'available_memory_bytes', lambda: 10**8)
+    out = tmp_path / 'out'
+    argv = {'reconstruct': ['reconstruct', str(sim), '-o', str(out), '--quiet'],
+            'export': ['export', str(rec), '--format', 'csv', '-o', str(out)],
+            'report': ['report', str(rec), '-o', str(out)]}[command]
+    one_line_error(capsys, argv, f'{command} ', '5,001 samples need about',
+                   'more than the 0.08 GB')
+    assert not list(tmp_path.iterdir())

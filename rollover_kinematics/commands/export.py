@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from rollover_kinematics.commands.resources import EXPORT_BYTES_PER_SAMPLE, check_results_memory
 from rollover_kinematics.errors import CommandError
 from rollover_kinematics.io import exporters as ex
 from rollover_kinematics.io.fsutil import check_output
@@ -15,6 +16,7 @@ from rollover_kinematics.io.fsutil import check_output
 
 def run(args: argparse.Namespace) -> int:
     check_output(args.output, [args.input], args.force)
+    check_results_memory(f'export {args.input}', args.input, EXPORT_BYTES_PER_SAMPLE)
     try:
         series = ex.in_axes(ex.read_results(args.input, specific_force=False), args.axes)
         idx = ex.decimation_indices(series.t, args.every, args.rate)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from rollover_kinematics.commands.resources import REPORT_BYTES_PER_SAMPLE, check_results_memory
 from rollover_kinematics.errors import CommandError
 from rollover_kinematics.io.fsutil import check_output
 
@@ -15,6 +16,7 @@ def run(args: argparse.Namespace) -> int:
     from rollover_kinematics.report import write_report   # matplotlib
 
     check_output(args.output, [args.input, args.truth], args.force)
+    check_results_memory(f'report {args.input}', args.input, REPORT_BYTES_PER_SAMPLE)
     try:
         index = write_report(args.input, args.output, truth_bag=args.truth,
                              overwrite=args.force, filmstrip_step_s=args.filmstrip_step)

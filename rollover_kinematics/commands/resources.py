@@ -3,22 +3,24 @@ before the work starts, so that a record too long for this machine is one line (
 instead of an out-of-memory kill after minutes of work.
 
 The bytes per sample are peak-RSS growth per sample measured with `/usr/bin/time -v` on
-this 2-core, 24 GB machine (bench/memory.py: the slope over records of 30 to 300 s at
-10 kHz), with some margin; the chunked commands' figures are those of their whole-record
-arrays only.
+this 2-core, 24 GB machine, with some margin: simulate on 6 s and 30 s records at 10 kHz;
+reconstruct, export and report with bench/memory.py (the slope over 30 to 300 s at 10 kHz),
+which work in chunks and hold only a few whole-record arrays (294, about 450 and 780
+bytes a sample measured).
 """
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 from rollover_kinematics.errors import CommandError
 
-SIMULATE_BYTES_PER_SAMPLE = 2_000      # arrays of the truth, noise, five encoded topics
-RECONSTRUCT_BYTES_PER_SAMPLE = 400     # the record, conditioned, the filter's work (294 measured)
-EXPORT_BYTES_PER_SAMPLE = 3_600        # the output topics decoded, the text of the file
-REPORT_BYTES_PER_SAMPLE = 2_200        # the output topics decoded, the figures
-BASE_BYTES = 250_000_000               # the interpreter with numpy, scipy, rosbags loaded
-USABLE_FRACTION = 0.8                  # of the memory the kernel says is available
+SIMULATE_BYTES_PER_SAMPLE = 2_000     # arrays of the truth, noise, five encoded topics
+RECONSTRUCT_BYTES_PER_SAMPLE = 400    # the record, conditioned, the filter's work
+EXPORT_BYTES_PER_SAMPLE = 600         # the exported fields, read once; rows by blocks
+REPORT_BYTES_PER_SAMPLE = 1_000       # the output topics and the truth, read once
+BASE_BYTES = 250_000_000              # the interpreter with numpy, scipy, rosbags loaded
+USABLE_FRACTION = 0.8                 # of the memory the kernel says is available
 
 
 def available_memory_bytes() -> int:
@@ -42,3 +44,13 @@ def check_memory(what: str, samples: int, bytes_per_sample: int) -> None:
             f'{what}: {samples:,} samples need about {need / 1e9:.3g} GB of memory, more '
             f'than the {limit / 1e9:.3g} GB this machine has available '
             f'({USABLE_FRACTION:.0%} of MemAvailable); shorten the record or lower the rate')
+
+
+def check_results_memory(what: str, bag: Path, bytes_per_sample: int) -> None:
+    """`check_memory` for a command that reads a reconstruction bag (export, report): its
+    samples are the messages of /rollover/odometry (none when the bag has not the topic:
+    the command then says what is wrong with it)."""
+    from rollover_kinematics.io.bag import list_topics
+    from rollover_kinematics.io.outputs import ODOMETRY_TOPIC
+
+    check_memory(what, list_topics(bag).get(ODOMETRY_TOPIC, ('', 0))[1], bytes_per_sample)

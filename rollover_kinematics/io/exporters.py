@@ -26,7 +26,7 @@ vectors v -> (vx, -vy, -vz) in both frames, q_world_base -> r (x) q (x) r* = (w,
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import NamedTuple, TextIO
 from xml.sax.saxutils import quoteattr
@@ -39,18 +39,9 @@ from rollover_kinematics.errors import ExportError
 from rollover_kinematics.io.fsutil import atomic_text_file
 from rollover_kinematics.io.provenance import TimeBase, header_lines, read_provenance, time_base
 
-__all__ = [
-    'ExportError',
-    'PointSeries',
-    'ResultSeries',
-    'decimation_indices',
-    'export_columns',
-    'kinematics_from_bag',
-    'read_results',
-    'to_j211',
-    'write_csv',
-    'write_madymo',
-]
+__all__ = ['ExportError', 'PointSeries', 'ResultSeries', 'decimation_indices', 'export_columns',
+           'format_rows', 'kinematics_from_bag', 'read_results', 'series_rows', 'to_j211',
+           'write_csv', 'write_madymo']
 
 AXES = ('rep103', 'j211')
 ANGLE_UNITS = ('deg', 'rad')
@@ -168,8 +159,9 @@ def read_results(bag: Path | str, specific_force: bool = True) -> ResultSeries:
     specific_force = None
     if imu is not None and imu.stamps_ns.shape == stamps.shape and np.all(imu.stamps_ns == stamps):
         specific_force = imu.linear_acceleration
-    q = quat.normalize(outputs.wxyz(odom.orientation))
-    velocity_world = _rotate(q, odom.linear)
+    n = len(stamps)
+    q = _by_blocks(n, 4, lambda rows: quat.normalize(outputs.wxyz(odom.orientation[rows])))
+    velocity_world = _by_blocks(n, 3, lambda rows: quat.rotate(q[rows], odom.linear[rows]))
     points = _read_points(bag, found, stamps)
     record = read_provenance(bag)
     time = time_base(stamps, record)
@@ -214,12 +206,13 @@ def _point_names(topics) -> list[str]:
     return sorted(filter(None, (point_of_topic(POINT_ODOMETRY_TOPIC, t) for t in topics)))
 
 
-def _rotate(q_world_base: np.ndarray, v_base: np.ndarray) -> np.ndarray:
-    """quat.rotate BLOCK_ROWS rows at a time (its rotation matrices: 72 bytes a row)."""
-    out = np.empty(np.shape(v_base))
-    for lo in range(0, len(out), BLOCK_ROWS):
+def _by_blocks(n: int, width: int, rows_of: Callable[[slice], np.ndarray]) -> np.ndarray:
+    """(n, width) computed row by row, BLOCK_ROWS at a time (e.g. quat.rotate: its rotation
+    matrices are 72 bytes a row)."""
+    out = np.empty((n, width))
+    for lo in range(0, n, BLOCK_ROWS):
         rows = slice(lo, lo + BLOCK_ROWS)
-        out[rows] = quat.rotate(q_world_base[rows], v_base[rows])
+        out[rows] = rows_of(rows)
     return out
 
 
@@ -370,8 +363,7 @@ def export_columns(series: ResultSeries, angles: str = 'deg',
     rate_unit = 'deg/s' if angles == 'deg' else 'rad/s'
     au = 'deg' if angles == 'deg' else 'rad'
     tag = angles
-    cols = [Column('t_s', 's', series.timing.label,
-                   series.t)]
+    cols = [Column('t_s', 's', series.timing.label, series.t)]
 
     def xyz(prefix, unit, suffix, values, what):
         for i, axis in enumerate('xyz'):

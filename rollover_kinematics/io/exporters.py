@@ -156,9 +156,9 @@ def read_results(bag: Path | str, specific_force: bool = True) -> ResultSeries:
     stamps = odom.stamps_ns
     if np.any(np.diff(stamps) <= 0):
         raise ExportError(f'{bag}: {outputs.ODOMETRY_TOPIC} stamps are not increasing')
-    specific_force = None
+    force = None
     if imu is not None and imu.stamps_ns.shape == stamps.shape and np.all(imu.stamps_ns == stamps):
-        specific_force = imu.linear_acceleration
+        force = imu.linear_acceleration
     n = len(stamps)
     q = _by_blocks(n, 4, lambda rows: quat.normalize(outputs.wxyz(odom.orientation[rows])))
     velocity_world = _by_blocks(n, 3, lambda rows: quat.rotate(q[rows], odom.linear[rows]))
@@ -172,7 +172,7 @@ def read_results(bag: Path | str, specific_force: bool = True) -> ResultSeries:
         velocity_world=velocity_world, velocity_base=odom.linear,
         accel_world=acc.linear, accel_base=acc_b.linear, gyro_base=odom.angular,
         alpha_base=acc_b.angular, alpha_world=acc.angular,
-        specific_force_base=specific_force, points=points)
+        specific_force_base=force, points=points)
 
 
 def _wanted_topics(bag: Path | str, topics: dict[str, tuple[str, int]],

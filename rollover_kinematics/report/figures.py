@@ -18,6 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from rollover_kinematics.core import quaternion as quat
+from rollover_kinematics.io.visual import FACE_COLOURS
 from rollover_kinematics.report.data import ReportData, TruthSeries
 from rollover_kinematics.report.marks import draw_marks
 
@@ -294,14 +295,13 @@ def truth_errors(data: ReportData, out_dir: Path) -> str | None:
 def validation(data: ReportData, out_dir: Path, bag) -> str | None:
     """The paper's validation (section 4.1), when the bag holds it: the second
     accelerometer's own double integral against the rigid-body prediction of its point."""
-    from rollover_kinematics.io import cdr
-    from rollover_kinematics.io.bag import list_topics, read_topic_raw
+    from rollover_kinematics.io.bag import list_topics, read_topics_fields
     topics = list_topics(bag)
     names = ('/rollover/validation/integrated_position', '/rollover/validation/predicted_position')
     if not all(name in topics for name in names):
         return None
-    first, second = (cdr.decode_vector3_stamped(read_topic_raw(bag, name)[1])
-                     for name in names)
+    found = read_topics_fields(bag, dict.fromkeys(names, ('vector',)))   # in one pass
+    first, second = (found[name].arrays() for name in names)
     integrated, predicted = data.vectors(first.vector), data.vectors(second.vector)
     t = data.series.timing.seconds(first.stamps_ns)
     difference = integrated - predicted
@@ -334,8 +334,6 @@ BODY_X, BODY_Y, BODY_Z = (-2.4, 2.4), (-0.9, 0.9), (-0.3, 0.9)
 WHEEL_HALF = (0.33, 0.12, 0.15)           # half length, half width, half height
 WHEEL_CENTRES = [(x, y, -0.45) for x in (-1.45, 1.45) for y in (-0.72, 0.72)]
 VIEW_ELEV_DEG = 6.0
-FACE_COLOURS = {'roof': '#d62728', 'floor': '#333333', 'front': '#ffbf00',
-                'rear': '#8c8c8c', 'left': '#9ecae1', 'right': '#6baed6', 'wheel': '#111111'}
 
 
 def _box_faces(xr, yr, zr):

@@ -205,9 +205,9 @@ def _cut_partial(bag, tmp_path, name: str, share: float):
 
 
 def test_report_on_a_cut_and_recovered_reconstruction(curb, tmp_path, capsys):
-    """The output of `reconstruct` cut half-way (its provenance record, written at the end,
-    is lost), recovered: the report builds, its bias window from the data-quality status and
-    the impacts before the cut."""
+    """The output of `reconstruct` cut half-way (its provenance record and
+    /rollover/data_quality, written at the end, are lost), recovered: the report builds, says
+    that the bias window is not known, and finds the impacts before the cut."""
     _sim, rec = curb
     partial = _cut_partial(rec, tmp_path, 'cut', 0.5)
     assert main(['recover', str(partial)]) == 0
@@ -218,8 +218,8 @@ def test_report_on_a_cut_and_recovered_reconstruction(curb, tmp_path, capsys):
     series = read_results(bag)
     assert 0.2 < series.t[-1] < 1.4                         # a part of the 1.5 s only
     assert 'none recorded in the bag' in html              # no provenance record
-    assert ("[0.000, 0.300] s (window_s of the data-quality status &#x27;rollover_kinematics: "
-            "at-rest attitude (bias window)&#x27;)") in html
+    assert ('<tr><th>bias window</th><td class="num">not drawn: not recorded in the bag (no '
+            'provenance record, no bias-window status)') in html
     kept = [t for t in CURB_PEAKS_S if t < series.t[-1] - 0.05]
     found = re.findall(r'<tr><td class="num">\d+</td><td class="num">([0-9.]+)</td>', html)
     assert [float(t) for t in found] == pytest.approx(kept, abs=0.002) and kept
@@ -233,7 +233,8 @@ def _killed_recording(rec, tmp_path):
     from rollover_kinematics.io.mcap_writer import Rosbag2McapWriter
 
     topics = {t: read_topic_raw(rec, t) for t in list_topics(rec)
-              if t.startswith('/rollover/') and t != '/rollover/data_quality'}
+              if t.startswith('/rollover/') and t not in ('/rollover/data_quality',
+                                                          '/rollover/vehicle')}
     writer = Rosbag2McapWriter(tmp_path / 'killed', chunk_size=256 * 1024)
     writer.open()
     for topic, (_, _, msgtype) in topics.items():

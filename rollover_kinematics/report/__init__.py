@@ -38,13 +38,15 @@ _LEVELS = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 
 
 def read_quality(bag):
-    """Statuses of /rollover/data_quality (DiagnosticArray), or None without the topic."""
+    """Statuses of /rollover/data_quality (DiagnosticArray), or None without the topic or
+    without its message (a cut bag: reconstruct writes it last)."""
     from rollover_kinematics.io.bag import list_topics, read_topic_raw
     from rollover_kinematics.io.cdr import jazzy_typestore
     from rollover_kinematics.io.outputs import DATA_QUALITY_TOPIC, DIAGNOSTIC_ARRAY
     from rollover_kinematics.report.html import QualityStatus
 
-    if DATA_QUALITY_TOPIC not in list_topics(bag):
+    topics = list_topics(bag)
+    if DATA_QUALITY_TOPIC not in topics or not topics[DATA_QUALITY_TOPIC][1]:
         return None
     store = jazzy_typestore()
     out = []

@@ -168,18 +168,21 @@ class BagPlayer(StreamNode):
 
     # ------------------------------------------------------------------ waiting
     def _ready(self) -> tuple[bool, str]:
+        """(ready, what is missing): every missing thing, subscribers and the nodes of
+        wait_for_nodes not heard from yet alike, so that the error names them all."""
+        missing = []
         for pub, name in zip(self.pubs, self.topic_names):
             matched = pub.get_subscription_count()
             known = self.count_subscribers(name)
             if matched < 1:
-                return False, f'nobody subscribes to {name}'
-            if matched < known:
-                return False, f'{name}: {matched} of {known} subscribers matched'
+                missing.append(f'nobody subscribes to {name}')
+            elif matched < known:
+                missing.append(f'{name}: {matched} of {known} subscribers matched')
         heard = {r.lstrip('/') for r in self.reporters}
-        missing = [n for n in self.wait_for_nodes if n not in heard]
-        if missing:
-            return False, f'no progress report yet from {", ".join(missing)}'
-        return True, ''
+        nodes = [n for n in self.wait_for_nodes if n not in heard]
+        if nodes:
+            missing.append(f'no progress report yet from {", ".join(nodes)}')
+        return not missing, '; '.join(missing)
 
     def _tick(self) -> None:
         if self.state == 'waiting':

@@ -190,3 +190,33 @@ def test_the_integrator_reports_a_stream_that_ends_without_an_initial_orientatio
     assert 'end of stream without an initial orientation on /rollover/initial_orientation: ' \
            '10 samples not integrated' in proc.stdout, proc.stdout
     assert 'exit code: 1' in proc.stdout
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_run_names_a_damaged_chunk_met_mid_stream_in_one_line(tmp_path):
+    """A bag whose second chunk is damaged passes the checks made before the graph starts;
+    the player meets it while it plays (a BagError while spinning): one line naming the
+    file, exit 2, no traceback (nodes/node_main.py)."""
+    from mcap.reader import make_reader
+
+    from rollover_kinematics.commands.simulate import simulate_bag
+    bag = tmp_path / 'sim'
+    simulate_bag(bag, 10000.0, 1.0, 'none', 0)
+    (mcap,) = bag.glob('*.mcap')
+    with mcap.open('rb') as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    assert len(chunks) >= 3
+    data = bytearray(mcap.read_bytes())
+    at = chunks[1].chunk_start_offset + chunks[1].chunk_length // 2
+    data[at:at + 8] = bytes(b ^ 0xFF for b in data[at:at + 8])   # inside its records
+    mcap.write_bytes(bytes(data))
+    out = tmp_path / 'out'
+    proc = _run(str(bag), '-o', str(out), '--params', str(REPO / 'config' / 'j2114_dolly.yaml'),
+                '--rate', '0')
+    assert proc.returncode == 2, proc.stderr[-4000:]
+    assert 'Traceback' not in proc.stderr, proc.stderr[-4000:]
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith('rollover-kinematics run: error: node bag_player exited with '
+                           'status 2: '), last
+    assert str(mcap) in last and 'chunk at offset' in last, last

@@ -204,9 +204,13 @@ class Graph:
     def failure(self, first: str) -> RunError:
         """The RunError of a stopped graph in which node `first` failed first: a node that
         refused its input (exit status 2) is named before the others (they fail because
-        of it), with its one-line reason and exit status 2; else `first`, status 1."""
+        of it; `first` if it is one of them), with its one-line reason and exit status 2; else
+        `first`, status 1."""
         codes = {name: proc.poll() for name, proc in self.procs.items()}
-        refused = [name for name, code in codes.items() if code == 2]
+        # the first to exit first among those that refused (a player that met a damaged
+        # chunk, before the pipeline it left with too short a stream)
+        refused = sorted((name for name, code in codes.items() if code == 2),
+                         key=lambda name: name != first)
         # a node whose only complaint is a consumer that failed (a full disk in the
         # consumer's recording) is not the cause: the consumer is named instead
         causes = [name for name, code in codes.items() if code not in (None, 0)

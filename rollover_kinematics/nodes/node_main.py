@@ -3,7 +3,8 @@
 Exit status: 0 done (or stopped by SIGINT/SIGTERM), 1 crashed (a traceback) or lost
 samples / reported a problem, 2 bad input: cannot start (a RolloverError: bad parameter,
 missing file; rclpy's ParameterException: a parameter of the wrong type; a parameter file
-that rcl or io.params refuses) or refused its data (StreamNode.refuse). A non-zero status
+that rcl or io.params refuses), refused its data (StreamNode.refuse), or a RolloverError
+raised while spinning (a damaged chunk met mid-stream: its exit_status, no traceback). A non-zero status
 ends with one line `<prog>: error: <reason>` on stderr (`run` reports that line).
 
 Started by `run` (PARENT_PID_VAR set), a node stops as on SIGTERM when `run` is gone:
@@ -131,8 +132,11 @@ def _command_line(prog: str, description: str, specs: Sequence[Param],
     return None
 
 
-def _spin(prog: str, nodes: list, stopped: list[int], keep: list) -> int:
-    """Spin `nodes` until all are done, or SIGINT/SIGTERM; 1 if a callback crashed. The
+def _spin(prog: str, nodes: list, stopped: list[int], keep: list,
+          failures: list[tuple[int, str]]) -> int:
+    """Spin `nodes` until all are done, or SIGINT/SIGTERM; 1 if a callback crashed, the
+    error's exit status (2: bad input) if it raised a RolloverError (e.g. a damaged chunk
+    of the bag being played), its one line put in `failures`, no traceback. The
     executor is put in `keep`: the caller drops it only after the nodes are destroyed
     (an EventsExecutor destroyed while its nodes' callbacks are registered aborts the
     process: "Destroying callback manager with callbacks remaining")."""
@@ -154,6 +158,10 @@ def _spin(prog: str, nodes: list, stopped: list[int], keep: list) -> int:
                 stopped.append(int(signal.SIGTERM))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RolloverError as error:      # bad input met while spinning: one line, no traceback
+        if not stopped and rclpy.ok():
+            code = error.exit_status
+            failures.append((code, str(error)))
     except Exception:  # noqa: BLE001
         if not stopped and rclpy.ok():   # else: SIGINT/SIGTERM while starting or spinning
             traceback.print_exc()
@@ -167,10 +175,12 @@ def _spin(prog: str, nodes: list, stopped: list[int], keep: list) -> int:
     return code
 
 
-def _close(prog: str, nodes: list, code: int) -> int:
+def _close(prog: str, nodes: list, code: int,
+           failures: Sequence[tuple[int, str]] = ()) -> int:
     """Close (summary, trace) and destroy `nodes`; the worst exit code among them and
-    `code`. A non-zero status ends with the node's one-line reason (`reason`)."""
-    reasons = []
+    `code`. A non-zero status ends with one line: the RolloverError that ended the spin
+    (`failures`), else the node's reason (`reason`)."""
+    reasons = list(failures)
     for node in reversed(nodes):
         try:
             node.close()
@@ -228,6 +238,7 @@ def run_main(prog: str, description: str, specs: Sequence[Param],
         return 2
     nodes: list = []
     executors: list = []
+    failures: list[tuple[int, str]] = []
     code = 0
     try:
         try:
@@ -241,12 +252,12 @@ def run_main(prog: str, description: str, specs: Sequence[Param],
             if stopped or not rclpy.ok():   # SIGINT/SIGTERM while the nodes were built
                 return 0
             raise
-        code = _spin(prog, nodes, stopped, executors)
+        code = _spin(prog, nodes, stopped, executors, failures)
     finally:
         _quiet_signals(on_signal)   # on the way out: a late SIGINT must not change the code
         if orphaned():
             _detach_output()
-        code = _close(prog, nodes, code)
+        code = _close(prog, nodes, code, failures)
         rclpy.try_shutdown()
         executors.clear()           # now that the nodes are destroyed
         _quiet_signals(on_signal)   # rclpy's shutdown restores the handlers it replaced

@@ -5,7 +5,9 @@ bags, read by decoders nobody here wrote.
 * /tf derived from odometry CDR rows (the recorder's and the bridge's way) equals the
   batch encoder's rows (the OUTPUTS row of `reconstruct`).
 * The MarkerArray through rclpy's own (de)serialiser (visualization_msgs wheel).
-* A `reconstruct` bag and a `run` bag: every message of every topic through
+* A `reconstruct` bag and `run` bags (both layouts: imu_pipeline's in-process recording,
+  bag_recorder): /tf (one transform per odometry message, its pose), /tf_static and
+  /rollover/vehicle (once, transient-local), and every message of every topic through
   mcap-ros2-support (Python) and through Foxglove's TypeScript readers (@mcap/core,
   @foxglove/rosmsg, @foxglove/rosmsg2-serialization; skipped without node/npm).
 """
@@ -206,19 +208,33 @@ def batch_bag(work):
     return work / 'batch'
 
 
-@pytest.fixture(scope='module')
-def run_bag(work):
+def _run_bag(work: Path, layout: str) -> Path:
+    """The `run` output of the simulated bag in `layout` (made once per module)."""
     pytest.importorskip('rclpy')
     from rollover_kinematics.graph.runner import run_graph
-    return run_graph(work / 'sim', work / 'run', PARAMS, 0.0, None, 0.0, 'composed',
-                     timeout_s=300, echo=False)
+    out = work / f'run_{layout}'
+    if not (out / 'metadata.yaml').is_file():
+        run_graph(work / 'sim', out, PARAMS, 0.0, None, 0.0, layout, timeout_s=300,
+                  echo=False)
+    return out
 
 
-@pytest.fixture(params=['batch', pytest.param('run', marks=[pytest.mark.ros,
-                                                            pytest.mark.slow])])
+@pytest.fixture(scope='module', params=['composed', 'separate'])
+def run_bag(request, work):
+    return _run_bag(work, request.param)
+
+
+RUN = [pytest.mark.ros, pytest.mark.slow]
+
+
+@pytest.fixture(params=['batch', pytest.param('composed', marks=RUN),
+                        pytest.param('separate', marks=RUN)])
 def output_bag(request, work):
-    bag = request.getfixturevalue(f'{request.param}_bag')
-    return request.param, with_visual_topics(bag, work / f'{request.param}_complete')
+    if request.param == 'batch':
+        bag = request.getfixturevalue('batch_bag')
+    else:
+        bag = _run_bag(work, request.param)
+    return request.param, with_visual_topics(bag, work / f'{bag.name}_complete')
 
 
 def _counts(bag: Path) -> dict[str, int]:
@@ -290,20 +306,30 @@ def test_foxglove_readers_decode_every_message(output_bag):
     assert [m['type'] for m in vehicle] == [1] * 6 + [3] * 4
 
 
-# until reconstruct and the recorder write them (the lead's edits), the bags above are
-# completed by with_visual_topics; these say when that is no longer needed
-@pytest.mark.xfail(strict=True, reason='reconstruct does not write /tf_static and '
-                                       '/rollover/vehicle yet (visual.static_topics)')
+# reconstruct and the graph's recordings write the viewer topics themselves
 def test_reconstruct_writes_the_viewer_topics(batch_bag):
     _check_viewer_topics(batch_bag)
 
 
 @pytest.mark.ros
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason='the recorder does not derive /tf and write the '
-                                       'static topics yet')
 def test_run_writes_the_viewer_topics(run_bag):
+    """Both layouts: /tf once per recorded odometry message, equal to its pose and stamp."""
     _check_viewer_topics(run_bag)
+    log, odometry, _ = read_topic_raw(run_bag, outputs.ODOMETRY_TOPIC)
+    tf_log, tf, _ = read_topic_raw(run_bag, visual.TF_TOPIC)
+    np.testing.assert_array_equal(tf_log, log)
+    odo = cdr.decode_odometry(odometry)
+    for k in range(0, len(tf), 97):          # rosbags' deserialiser, not the encoder's own
+        (t,) = STORE.deserialize_cdr(bytes(tf[k]), visual.TF_MESSAGE).transforms
+        assert (t.header.frame_id, t.child_frame_id) == (outputs.WORLD_FRAME,
+                                                         outputs.BASE_FRAME)
+        assert t.header.stamp.sec * 10**9 + t.header.stamp.nanosec == odo.stamps_ns[k]
+        v, q = t.transform.translation, t.transform.rotation
+        assert [v.x, v.y, v.z] == odo.position[k].tolist()
+        assert [q.x, q.y, q.z, q.w] == odo.orientation[k].tolist()
+    expected = visual.tf_from_odometry(odometry)
+    assert [bytes(m) for m in tf] == [expected.message(i) for i in range(expected.count)]
 
 
 def _check_viewer_topics(bag: Path) -> None:

@@ -24,6 +24,7 @@ OUTPUT_TOPICS = {
     outputs.EULER_TOPIC: cdr.VECTOR3_STAMPED,
     '/rollover/data_quality': 'diagnostic_msgs/msg/DiagnosticArray',
     '/tf': 'tf2_msgs/msg/TFMessage',          # io/visual: world -> base_link per sample
+    '/tf_static': 'tf2_msgs/msg/TFMessage', '/rollover/vehicle': 'visualization_msgs/msg/MarkerArray',
 }
 
 
@@ -59,6 +60,7 @@ def test_output_bag_topics_stamps_and_frames(reconstructed):
         assert found == OUTPUT_TOPICS
         counts = {c.topic: c.msgcount for c in reader.connections}
         assert counts.pop('/rollover/data_quality') == 1
+        assert counts.pop('/tf_static') == counts.pop('/rollover/vehicle') == 1
         assert set(counts.values()) == {len(stamps)}
         quality = [c for c in reader.connections if c.topic == '/rollover/data_quality']
         (_, _, raw), = reader.messages(connections=quality)
@@ -80,7 +82,7 @@ def test_output_bag_topics_stamps_and_frames(reconstructed):
                 break
     with open(next((work / 'out').glob('*.mcap')), 'rb') as stream:
         summary = make_reader(stream).get_summary()
-        assert summary.statistics.message_count == 6 * len(stamps) + 1
+        assert summary.statistics.message_count == 6 * len(stamps) + 3  # + 3 single messages
 
 
 def test_odometry_twist_is_in_base_link_and_position_starts_at_zero(reconstructed):

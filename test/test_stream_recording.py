@@ -28,7 +28,7 @@ from rollover_kinematics.graph.runner import (
     graph_commands,
     run_graph,
 )
-from rollover_kinematics.io import cdr, outputs
+from rollover_kinematics.io import cdr, outputs, visual
 from rollover_kinematics.io.bag import list_topics, read_topic_raw
 
 REPO = Path(__file__).resolve().parents[1]
@@ -50,10 +50,11 @@ def test_run_records_what_ros2_bag_record_would(sim, tmp_path, layout):
     out = run_graph(sim, tmp_path / 'out', PARAMS, layout=layout, echo=False,
                     timeout_s=TIMEOUT_S)
     topics = list_topics(out)
-    expected = {t: outputs.msgtype_of(t) for t in FULL_RATE + [outputs.DATA_QUALITY_TOPIC]}
+    once = [outputs.DATA_QUALITY_TOPIC, visual.TF_STATIC_TOPIC, visual.VEHICLE_TOPIC]
+    expected = {t: outputs.msgtype_of(t) for t in FULL_RATE + [visual.TF_TOPIC] + once}
     assert {t: msgtype for t, (msgtype, _) in topics.items()} == expected
-    assert all(topics[t][1] == 10001 for t in FULL_RATE) and \
-        topics[outputs.DATA_QUALITY_TOPIC][1] == 1
+    assert all(topics[t][1] == 10001 for t in FULL_RATE + [visual.TF_TOPIC])
+    assert all(topics[t][1] == 1 for t in once)
     # the QoS the publishers offered (discovery), in metadata.yaml and the MCAP channels
     assert all(profiles == [OFFERED] for profiles in offered_qos(out).values())
     # log time = header stamp (run replays), said in metadata.yaml

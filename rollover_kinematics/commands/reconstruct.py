@@ -19,13 +19,13 @@ from rollover_kinematics.core.pipeline import (
 )
 from rollover_kinematics.core.validation import validate_point_accelerometer
 from rollover_kinematics.errors import RolloverError, add_context
-from rollover_kinematics.io import cdr
+from rollover_kinematics.io import cdr, visual
 from rollover_kinematics.io.bag import read_imu
 from rollover_kinematics.io.diagnostics import data_quality_topic
 from rollover_kinematics.io.fsutil import check_output
 from rollover_kinematics.io.mcap_writer import TopicArrays, write_rosbag2_mcap
-from rollover_kinematics.io.outputs import (VALIDATION_TOPIC, WORLD_FRAME, chunk_topics,
-                                            offered_qos)
+from rollover_kinematics.io.outputs import (BASE_FRAME, VALIDATION_TOPIC, WORLD_FRAME,
+                                            chunk_topics, offered_qos)
 from rollover_kinematics.io.params import load_params
 from rollover_kinematics.io.provenance import METADATA_NAME, bag_record, read_provenance
 
@@ -99,6 +99,7 @@ def reconstruct_bag(source: Path, out: Path, params_file: Path | None, imu_topic
                                      gravity=params.gravity,
                                      plausibility=tuple(f for f in result.findings
                                                         if f.kind != 'offset')))
+    topics += visual.static_topics(params, int(series.stamps_ns[0]), WORLD_FRAME, BASE_FRAME)
     progress.advance()
     write_rosbag2_mcap(out, topics, overwrite=overwrite, qos=offered_qos,
                        metadata={METADATA_NAME: record})

@@ -192,8 +192,9 @@ OUTPUTS: tuple[OutputTopic, ...] = (
                 'the rigid-body prediction of its position (m, world)'),
     OutputTopic(visual.TF_TOPIC, visual.TF_MESSAGE, BATCH, True,
                 'world -> base_link, one transform per /rollover/odometry message (its stamp, '
-                'CG position and q_world_base); the recorder and foxglove_bridge derive it '
-                'from the odometry (rclpy cannot publish tf2_msgs without a ROS install)', _tf),
+                'CG position and q_world_base); the recordings (imu_pipeline record:=, '
+                'bag_recorder) and foxglove_bridge derive it from the odometry (rclpy cannot '
+                'publish tf2_msgs without a ROS install)', _tf),
     OutputTopic(visual.TF_STATIC_TOPIC, visual.TF_MESSAGE, BATCH, True,
                 'base_link -> imu_link (at imu_position_base) and base_link -> each body '
                 'point (frame = its name), m; one message, transient-local (foxglove_bridge '
@@ -249,7 +250,8 @@ def msgtype_of(topic: str) -> str | None:
     return None
 
 
-LATCHED_TOPICS = frozenset({DATA_QUALITY_TOPIC, INITIAL_ORIENTATION_TOPIC})
+LATCHED_TOPICS = frozenset({DATA_QUALITY_TOPIC, INITIAL_ORIENTATION_TOPIC,
+                            visual.TF_STATIC_TOPIC, visual.VEHICLE_TOPIC})
 """Topics published once per stream (transient-local, depth 1); every other one carries
 samples (io.qos.DATA)."""
 

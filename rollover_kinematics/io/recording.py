@@ -21,6 +21,16 @@ at a time: a live stream arrives in batches of a few dozen, and the writer's cos
 batch (a killed process loses what is gathered and the chunk being filled; SIGINT,
 SIGTERM and the end of a stream write everything).
 
+Viewer topics (`viewer`: the reconstruction parameters, when the recorded topics include
+/rollover/odometry and not /tf): /tf is derived from each odometry batch written (one
+world -> base_link transform per message, its stamp and log time; io/visual.py's
+tf_from_odometry, as foxglove_bridge does), and /tf_static and /rollover/vehicle
+(visual.static_topics) are written once per stream with the first odometry message
+(its stamp and log time), recorded with transient-local offered QoS. This is the one
+place the graph's bags get them: the in-process recording of imu_pipeline and
+bag_recorder both record through here (tf2_msgs cannot be published on DDS from the
+rclpy wheels).
+
 Streams: the first stream goes to OUT, the k-th (k >= 2, after an end of stream when the
 node does not exit at the end) to OUT-000k (`stream_path`; the first free number from k
 when that exists and overwrite is off). Each bag is written under a partial name and
@@ -32,12 +42,12 @@ import errno
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from rollover_kinematics.errors import BagWriteError
-from rollover_kinematics.io import outputs
+from rollover_kinematics.io import outputs, visual
 from rollover_kinematics.io.cdr import CdrBlock
 from rollover_kinematics.io.mcap_writer import Rosbag2McapWriter
 
@@ -47,7 +57,12 @@ PAST_S = 10.0
 CHUNK_SIZE = 2 ** 18             # 256 kB: a killed recorder loses at most this much
 FLUSH_ROWS = 2000
 
+if TYPE_CHECKING:
+    from rollover_kinematics.core.params import ReconstructionParams
+
 QosLookup = Callable[[str], Sequence]
+VIEWER_TOPICS = {visual.TF_TOPIC: visual.TF_MESSAGE, visual.TF_STATIC_TOPIC: visual.TF_MESSAGE,
+                 visual.VEHICLE_TOPIC: visual.MARKER_ARRAY}
 
 
 def recorded_topics(point_names: Sequence[str] = ()) -> dict[str, str]:
@@ -112,12 +127,18 @@ class Recording:
     def __init__(self, out: Path | str, topics: Mapping[str, str], *,
                  qos: QosLookup | None = None, log_time: str = 'auto',
                  overwrite: bool = False, chunk_size: int = CHUNK_SIZE,
-                 register_at_open: bool = False, flush_rows: int = FLUSH_ROWS) -> None:
+                 register_at_open: bool = False, flush_rows: int = FLUSH_ROWS,
+                 viewer: ReconstructionParams | None = None) -> None:
         if log_time not in LOG_TIME_MODES:
             raise BagWriteError(f"log_time must be one of {', '.join(LOG_TIME_MODES)}, "
                                 f'got {log_time!r}')
         self.out = Path(out)
         self.topics = dict(topics)
+        # the viewer topics, derived from the odometry (module text)
+        self.viewer = viewer if (viewer is not None and outputs.ODOMETRY_TOPIC in self.topics
+                                 and visual.TF_TOPIC not in self.topics) else None
+        if self.viewer is not None:
+            self.topics.update(VIEWER_TOPICS)
         self.qos = qos or outputs.offered_qos
         self.mode = log_time
         self.overwrite = overwrite
@@ -138,6 +159,7 @@ class Recording:
         self.gathered: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {
             t: [] for t in self.topics}      # (log times, rows) not handed to the writer
         self.gathered_rows = dict.fromkeys(self.topics, 0)
+        self.statics_written = False
 
     # ------------------------------------------------------------------ bag
     @property
@@ -179,6 +201,8 @@ class Recording:
         if receive_ns is None:
             receive_ns = time.time_ns()
         receive = np.broadcast_to(np.asarray(receive_ns, np.int64), stamps.shape)
+        if self.viewer is not None and topic == outputs.ODOMETRY_TOPIC:
+            self._write_viewer(payloads, stamps, receive)
         if self.log_time is None:
             self.log_time = choose_log_time(self.mode, int(stamps[0]), int(receive[0]))
         log = stamps if self.log_time == 'header' else receive
@@ -196,6 +220,17 @@ class Recording:
         self.gathered_rows[topic] += block.count
         if self.gathered_rows[topic] >= self.flush_rows:
             self._hand_over(topic)
+
+    def _write_viewer(self, odometry: CdrBlock | Sequence[bytes], stamps: np.ndarray,
+                      receive: np.ndarray) -> None:
+        """/tf for these odometry messages; /tf_static and /rollover/vehicle with the
+        stream's first (module text)."""
+        if not self.statics_written:
+            self.statics_written = True
+            for item in visual.static_topics(self.viewer, int(stamps[0]), outputs.WORLD_FRAME,
+                                             outputs.BASE_FRAME):
+                self.write(item.topic, item.payloads, item.log_time_ns, receive[:1])
+        self.write(visual.TF_TOPIC, visual.tf_from_odometry(odometry), stamps, receive)
 
     def _hand_over(self, topic: str) -> None:
         """Give the writer what is gathered of `topic`."""

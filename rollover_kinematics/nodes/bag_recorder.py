@@ -3,7 +3,10 @@
 Default topics: the graph's recorded outputs (io/outputs.OUTPUTS: /rollover/{imu_filtered,
 odometry,accel,accel_body,euler,data_quality} and the topics of `point_names`). Each topic
 is stored with the QoS its publishers offer (discovery, as `ros2 bag record` does) and
-taken from the DDS reader every WRITE_PERIOD_S (no callback per message). Log time
+taken from the DDS reader every WRITE_PERIOD_S (no callback per message). With
+/rollover/odometry recorded, /tf, /tf_static and /rollover/vehicle are derived from it
+(io/recording.py; the reconstruction parameters give the IMU position, the body points
+and the vehicle). Log time
 (`log_time`): the header stamp, the receive time or `auto` (header for a replay: stamps
 more than 10 s off the wall clock; io/recording.py), noted in metadata.yaml custom_data.
 The bag is written under a partial name and renamed into place when it is complete: at
@@ -20,7 +23,7 @@ from rollover_kinematics.errors import BagWriteError, NodeError
 from rollover_kinematics.io import outputs
 from rollover_kinematics.io.recording import CHUNK_SIZE, LOG_TIME_MODES, Recording, recorded_topics
 from rollover_kinematics.nodes.node_main import run_main
-from rollover_kinematics.nodes.node_params import Param
+from rollover_kinematics.nodes.node_params import Param, reconstruction_param_specs
 from rollover_kinematics.nodes.publishing import PolledSubscription, message_class
 from rollover_kinematics.nodes.qos import data_qos, offered_profiles
 from rollover_kinematics.nodes.stream_node import StreamNode
@@ -48,6 +51,8 @@ PARAMS = [
     Param('gap_limit_s', 0.0, 'report stamp steps longer than this as gaps (0 = 1.5 x the '
                               'median step)'),
 ]
+# imu_position_base and the body points, for /tf_static (io/recording.py: the viewer topics)
+PARAMS += [p for p in reconstruction_param_specs() if p.name not in {q.name for q in PARAMS}]
 
 
 def default_topics(point_names: list[str] | tuple[str, ...] = ()) -> list[str]:
@@ -86,7 +91,8 @@ class BagRecorder(StreamNode):
         self.recording = Recording(v['output'], self.types, qos=self._offered,
                                    log_time=str(v['log_time']),
                                    overwrite=bool(v['overwrite']),
-                                   chunk_size=int(self.number('chunk_size', 1024)))
+                                   chunk_size=int(self.number('chunk_size', 1024)),
+                                   viewer=self.reconstruction_params())
         self.recording.open()
         self.error: str | None = None
         self.buffers = {name: Inbox(timed=True) for name in self.subs}   # receive times

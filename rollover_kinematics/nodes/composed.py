@@ -7,7 +7,8 @@ conditioner still publishes /rollover/imu_filtered (thinned by its publish_rate_
 
 `record:=OUT` writes every output sample to the rosbag2 MCAP bag OUT in this process
 (/rollover/imu_filtered and the integrator's topics at full rate, whatever
-publish_rate_hz thins on the wire, and /rollover/data_quality; the topics, types and
+publish_rate_hz thins on the wire, /rollover/data_quality, and the viewer topics /tf,
+/tf_static and /rollover/vehicle derived from the odometry; the topics, types and
 offered QoS a `ros2 bag record` of the live topics would store; io/recording.py), so
 that no recorder process has to receive them over DDS (`run --layout composed`). The
 live topics are still published at publish_rate_hz (0 = every sample), for any
@@ -110,7 +111,7 @@ def pipeline_recording(integrator: KinematicsIntegratorNode,
     recording = Recording(v['record'], topics, qos=qos, log_time=str(v['log_time']),
                           overwrite=bool(v['overwrite']),
                           chunk_size=int(integrator.number('chunk_size', 1024)),
-                          register_at_open=True)
+                          register_at_open=True, viewer=integrator.params)
     recording.open()
     integrator.get_logger().info(f'recording {", ".join(topics)} -> {v["record"]} '
                                  f'(log time {v["log_time"]})')

@@ -116,7 +116,7 @@ def test_bridge_streams_odometry_and_tf_to_a_foxglove_client(bags):
     env = child_env()
     commands = graph_commands(bags / 'sim', bags / 'unused', PARAMS, 1.0, None,
                               PUBLISH_RATE_HZ, 'composed')
-    del commands['bag_recorder']
+    commands.pop('bag_recorder', None)   # composed: imu_pipeline records in process
     player = commands['bag_player']
     at = next(i for i, a in enumerate(player) if a.startswith('wait_for_nodes:='))
     player[at] = "wait_for_nodes:=['imu_conditioner', 'foxglove_bridge']"
@@ -199,18 +199,20 @@ def test_bridge_help_and_bad_address():
     assert proc.returncode == 2 and "'address' must be HOST:PORT" in proc.stderr, proc.stderr
 
 
-def _run_graph_takes_foxglove() -> bool:
-    import inspect
+def test_run_foxglove_address():
+    from rollover_kinematics.errors import RunError
+    from rollover_kinematics.graph.runner import foxglove_address
+    assert foxglove_address('8765') == '127.0.0.1:8765'         # loopback by default
+    assert foxglove_address('0.0.0.0:0') == '0.0.0.0:0'
+    for bad in ('', 'host', ':8765', '127.0.0.1:99999', '127.0.0.1:x'):
+        with pytest.raises(RunError, match=r'--foxglove must be \[HOST:\]PORT'):
+            foxglove_address(bad)
 
-    from rollover_kinematics.graph.runner import run_graph
-    return 'foxglove' in inspect.signature(run_graph).parameters
 
-
-@pytest.mark.skipif(not _run_graph_takes_foxglove(),
-                    reason='`run --foxglove` is not wired yet (graph/runner.run_graph)')
 def test_run_foxglove_serves_the_run_and_records_the_viewer_topics(bags, tmp_path):
-    """`run --foxglove 127.0.0.1:0`: the stream waits for the viewer, which gets every
-    odometry message the bag gets; the bag has /tf, /tf_static and /rollover/vehicle."""
+    """`run --rate 1.0 --foxglove 127.0.0.1:0` (any free port, logged): the stream waits
+    for the viewer (Foxglove's own client), which gets every odometry message the bridge
+    was announced, and its /tf, while the bag plays; the bag has the viewer topics."""
     node = node_or_skip()
     out = tmp_path / 'out'
     proc = subprocess.Popen(
@@ -228,6 +230,11 @@ def test_run_foxglove_serves_the_run_and_records_the_viewer_topics(bags, tmp_pat
         assert line is not True, ''.join(lines)
         url = re.search(r'(ws://127\.0\.0\.1:\d+)', line).group(1)
         client = Client(node, url, [outputs.ODOMETRY_TOPIC, visual.TF_TOPIC])
+        # while the bag plays: the first odometry and /tf arrive before `run` is done
+        wait_for(lambda: proc.poll() is not None or (
+            client.messages(outputs.ODOMETRY_TOPIC) and client.messages(visual.TF_TOPIC)),
+            120, 'the first odometry and /tf')
+        assert proc.poll() is None, ''.join(lines[-50:])
         assert proc.wait(timeout=TIMEOUT_S) == 0, ''.join(lines[-50:])
         wait_for(lambda: client.has('end'), 60, 'the server to close the connection')
     finally:
@@ -235,8 +242,22 @@ def test_run_foxglove_serves_the_run_and_records_the_viewer_topics(bags, tmp_pat
             proc.kill()
         errors = client.stop() if client else ''
     reader.join(timeout=10)
+    log = ''.join(lines)
+    announced = int(re.search(r'end of stream from \S+: /rollover/odometry (\d+) messages',
+                              log).group(1))
+    odometry = client.messages(outputs.ODOMETRY_TOPIC)
+    tf = client.messages(visual.TF_TOPIC)
+    print(f'\nrun --foxglove: the viewer got {len(odometry)} odometry and {len(tf)} /tf '
+          f'messages of {announced} announced')
+    assert len(odometry) == len(tf) == announced >= 150, errors
     counts = {t: n for t, (_, n) in list_topics(out).items()}
-    assert counts[visual.TF_TOPIC] == counts[outputs.ODOMETRY_TOPIC] > 150
+    assert counts[visual.TF_TOPIC] == counts[outputs.ODOMETRY_TOPIC] > announced
     assert counts[visual.TF_STATIC_TOPIC] == counts[visual.VEHICLE_TOPIC] == 1
-    assert len(client.messages(outputs.ODOMETRY_TOPIC)) == counts[outputs.ODOMETRY_TOPIC], errors
-    assert len(client.messages(visual.TF_TOPIC)) == counts[visual.TF_TOPIC], errors
+    recorded = cdr.decode_odometry(read_topic_raw(out, outputs.ODOMETRY_TOPIC)[1])
+    stamps = stamps_of(odometry)
+    index = np.searchsorted(recorded.stamps_ns, stamps)
+    assert np.array_equal(recorded.stamps_ns[index], stamps)      # the thinned stream
+    for o, t in zip(odometry, tf):
+        (transform,) = t['msg']['transforms']
+        assert _stamp(transform['header']) == _stamp(o['msg']['header'])
+        assert transform['transform']['translation'] == o['msg']['pose']['pose']['position']

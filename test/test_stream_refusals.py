@@ -115,6 +115,7 @@ def test_run_refuses_bad_input_in_one_line_with_exit_2(bad, tmp_path, layout, ki
     (['--publish-rate', 'nan'], '--publish-rate must be a number >= 0'),
     (['--imu-topic', '/no/such'], "no topic '/no/such'"),
     (['--domain-id', '300'], '--domain-id must be in 0..232'),
+    (['--foxglove', 'localhost'], '--foxglove must be [HOST:]PORT'),
 ])
 def test_run_refuses_bad_arguments_before_starting(bad, tmp_path, args, reason):
     bags, params = bad

@@ -28,6 +28,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser.add_argument('--layout', choices=LAYOUTS, default='composed',
                      help='separate: one process per node; composed (default): conditioner '
                           '+ integrator in one process')
+    parser.add_argument('--foxglove', metavar='[HOST:]PORT',
+                        help='also serve the outputs live to Foxglove (foxglove_bridge, '
+                             'Foxglove WebSocket protocol) on HOST:PORT (host 127.0.0.1 '
+                             'unless given; port 0 = any free one, logged); the stream '
+                             'starts when a viewer subscribes, or after 30 s')
     parser.add_argument('--imu-topic', default='/imu/data_raw', help='IMU topic (/imu/data_raw)')
     parser.add_argument('--timeout', type=float, default=3600.0, help='give up after this many s')
     parser.add_argument('--force', action='store_true', help='replace an existing output')
@@ -54,6 +59,6 @@ def run(args: argparse.Namespace) -> int:
     out = run_graph(args.input, args.output, args.params, args.rate, args.filter_mode,
                     args.publish_rate, args.layout, args.imu_topic, args.force,
                     args.timeout, echo=not args.quiet, domain_id=args.domain_id,
-                    on_start=announce)
+                    on_start=announce, foxglove=args.foxglove)
     print(out)
     return 0

@@ -37,7 +37,9 @@ NODE_MODULES = {
     'kinematics_integrator': 'rollover_kinematics.nodes.kinematics_integrator',
     'imu_pipeline': 'rollover_kinematics.nodes.composed',
     'bag_recorder': 'rollover_kinematics.nodes.bag_recorder',
+    'foxglove_bridge': 'rollover_kinematics.nodes.foxglove_bridge',
 }
+FOXGLOVE_WAIT_S = 30.0     # how long the stream waits for a Foxglove viewer to subscribe
 LAYOUTS = ('separate', 'composed')
 STOP_GRACE_S = 10.0
 SETTLE_S = 3.0          # after a node failed: how long the others may take to end by themselves
@@ -63,8 +65,11 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
                    filter_mode: str | None, publish_rate: float, layout: str,
                    imu_topic: str = '/imu/data_raw', overwrite: bool = False,
                    python: str | None = None,
-                   extra: dict[str, list[str]] | None = None) -> dict[str, list[str]]:
-    """{node process name: argv} of the graph (player last)."""
+                   extra: dict[str, list[str]] | None = None,
+                   foxglove: str | None = None) -> dict[str, list[str]]:
+    """{node process name: argv} of the graph (player last); with `foxglove` ([HOST:]PORT)
+    also foxglove_bridge, which the player waits for (and it for a viewer, at most
+    FOXGLOVE_WAIT_S)."""
     if layout not in LAYOUTS:
         raise RunError(f'--layout must be one of {", ".join(LAYOUTS)}', 2)
     python = python or sys.executable
@@ -96,6 +101,12 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
         commands['imu_pipeline'] = cmd('imu_pipeline', *conditioner, *integrator,
                                        _p('record', str(out)), *recording)
         wait_for = ['imu_conditioner']
+    if foxglove:
+        commands['foxglove_bridge'] = cmd('foxglove_bridge',
+                                          _p('address', foxglove_address(foxglove)),
+                                          _p('publish_rate_hz', float(publish_rate)),
+                                          _p('wait_for_client_s', FOXGLOVE_WAIT_S))
+        wait_for.append('foxglove_bridge')
     commands['bag_player'] = cmd('bag_player', _p('bag', str(source)), _p('rate', float(rate)),
                                  _p('topics', [imu_topic]), _p('wait_for_nodes', wait_for),
                                  _p('wait_for_subscribers_s', 60.0))
@@ -417,8 +428,17 @@ def check_input(source: Path, imu_topic: str) -> None:
         raise RunError(f'{source} {imu_topic}: no messages', 2)
 
 
+def foxglove_address(text: str) -> str:
+    """'HOST:PORT' of `run --foxglove [HOST:]PORT` (host 127.0.0.1 unless given); RunError
+    (status 2) for anything else."""
+    host, sep, port = str(text).rpartition(':')
+    if not (port.isdigit() and 0 <= int(port) <= 65535) or (sep and not host):
+        raise RunError(f'--foxglove must be [HOST:]PORT (port 0..65535), got {text!r}', 2)
+    return f'{host or "127.0.0.1"}:{int(port)}'
+
+
 def check_options(rate: float, publish_rate: float, timeout_s: float,
-                  domain_id: int | None) -> None:
+                  domain_id: int | None, foxglove: str | None = None) -> None:
     """RunError (status 2) for an option out of range (named as on the command line)."""
     import math
     for option, value, low in (('--rate', rate, 0.0), ('--publish-rate', publish_rate, 0.0)):
@@ -428,6 +448,8 @@ def check_options(rate: float, publish_rate: float, timeout_s: float,
         raise RunError(f'--timeout must be > 0 s, got {timeout_s:g}', 2)
     if domain_id is not None and not 0 <= domain_id <= 232:
         raise RunError(f'--domain-id must be in 0..232, got {domain_id}', 2)
+    if foxglove is not None:
+        foxglove_address(foxglove)
 
 
 def run_graph(source: Path, out: Path, params: Path | None = None, rate: float = 0.0,
@@ -435,7 +457,7 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
               layout: str = 'composed', imu_topic: str = '/imu/data_raw',
               overwrite: bool = False, timeout_s: float = 600.0, echo: bool = True,
               extra: dict[str, list[str]] | None = None, domain_id: int | None = None,
-              on_start=None) -> Path:
+              on_start=None, foxglove: str | None = None) -> Path:
     """Run the graph from bag `source` to bag `out`; RunError if anything fails.
 
     The recorder writes into a staging folder beside `out`; only a run that ends well
@@ -449,14 +471,15 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
     (exit status 2) leaves nothing. A `run` that is SIGKILLed has its nodes stop by
     themselves and the recorder move its bag there. `domain_id`: join this ROS_DOMAIN_ID
     (default: a private one); `on_start(env)` is called with the nodes' environment
-    before they start.
+    before they start. `foxglove` ([HOST:]PORT): also serve the outputs live to Foxglove
+    (foxglove_bridge); the stream starts when a viewer subscribes, or after FOXGLOVE_WAIT_S.
     """
     import json
     import shutil
     import tempfile
 
     source, out = Path(source), Path(out)
-    check_options(rate, publish_rate, timeout_s, domain_id)
+    check_options(rate, publish_rate, timeout_s, domain_id, foxglove)
     check_input(source, imu_topic)
     check_output(out, (source, params), overwrite, not_a_bag_dir)   # OutputError, exit 2
     load_params(params)          # the file is checked here, one line naming file and key
@@ -474,7 +497,7 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
         recorded = staging / out.name
         aside = out.with_name(out.name + '.incomplete')
         commands = graph_commands(source, recorded, params, rate, filter_mode, publish_rate,
-                                  layout, imu_topic, False, extra=extra)
+                                  layout, imu_topic, False, extra=extra, foxglove=foxglove)
         graph = Graph(commands, env, echo, require_end=True)
         # if `run` dies, the recorder itself moves its bag to OUT.incomplete (node_main)
         # (the recorder process, or imu_pipeline recording in its own process)

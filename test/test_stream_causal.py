@@ -96,3 +96,48 @@ def test_the_integrator_refuses_an_unknown_alignment():
     out, _ = proc.communicate(timeout=120)
     assert proc.returncode == 2
     assert "parameter 'causal_alignment' must be one of none, gravity, predict" in out
+
+
+def _rest_statuses(bag) -> dict[str, tuple[int, str]]:
+    """{status name: (level, message)} of the at-rest statuses in the bag's data quality."""
+    from rollover_kinematics.io import cdr
+    from rollover_kinematics.io.bag import read_topic_raw
+    (raw,) = read_topic_raw(bag, '/rollover/data_quality')[1]
+    array = cdr.jazzy_typestore().deserialize_cdr(bytes(raw),
+                                                  'diagnostic_msgs/msg/DiagnosticArray')
+    return {s.name: (s.level, s.message) for s in array.status if 'at-rest' in s.name}
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.parametrize('attitude, warns', [('right', False), ('wrong', True)])
+def test_causal_run_reports_the_at_rest_attitude_check_live(sim_bag, tmp_path, attitude,
+                                                            warns):
+    """Issue 12: when the bias window closes the conditioner checks the attitude against
+    the accelerometers (core/rest.py) and says so at once (its log, /diagnostics), WARN
+    above rest_attitude_warn_deg; the check is in /rollover/data_quality too. A level start
+    given for the dolly's 23 deg platform is 23 deg off."""
+    base, _ = sim_bag
+    params = PARAMS
+    if attitude == 'wrong':
+        params = tmp_path / 'level.yaml'
+        params.write_text(PARAMS.read_text().replace(
+            'initial_orientation_rpy_deg: [23.0, 0.0, 0.0]',
+            'initial_orientation_rpy_deg: [0.0, 0.0, 0.0]'))
+        assert params.read_text() != PARAMS.read_text()
+    out = tmp_path / 'out'
+    proc = _run(str(base / 'sim'), '-o', str(out), '--params', str(params),
+                '--filter-mode', 'causal')
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    lines = [x for x in proc.stderr.splitlines()
+             if '[imu_conditioner]' in x and 'at-rest attitude check, bias window' in x]
+    assert len(lines) == 1, proc.stderr[-4000:]
+    assert ('WARNING: at-rest attitude check' in lines[0]) == warns, lines[0]
+    assert ('[WARN]' in lines[0]) == warns, lines[0]
+    # logged when the bias window closed, before the stream went on
+    at = proc.stderr.index(lines[0])
+    assert at < proc.stderr.index('[kinematics_integrator]: end of stream'), proc.stderr[-4000:]
+    level, message = _rest_statuses(out)['rollover_kinematics: at-rest attitude (bias window)']
+    assert level == (1 if warns else 0), message
+    angle = float(message.split('differ by ')[1].split(' deg')[0])
+    assert (angle > 20.0) if warns else (angle < 3.0), message

@@ -121,6 +121,18 @@ def _plausibility_status(store, findings: tuple[Finding, ...]):
                    f'{MAX_RATE_DEG_S:g} deg/s', values)
 
 
+def rest_attitude_array_cdr(stamp_ns: int, checks: tuple[RestAttitude, ...]) -> bytes:
+    """One DiagnosticArray of the at-rest attitude checks alone (a stream reports each on
+    /diagnostics when it is made: the bias window's when the offsets are estimated)."""
+    store = jazzy_typestore()
+    time_type = store.types['builtin_interfaces/msg/Time']
+    header = store.types['std_msgs/msg/Header'](
+        stamp=time_type(sec=int(stamp_ns // 10**9), nanosec=int(stamp_ns % 10**9)), frame_id='')
+    message = store.types[DIAGNOSTIC_ARRAY](
+        header=header, status=[_rest_attitude_status(store, check) for check in checks])
+    return bytes(store.serialize_cdr(message, DIAGNOSTIC_ARRAY))
+
+
 def diagnostic_array_cdr(stamp_ns: int, report: QualityReport, offsets: Offsets | None, *,
                          end_condition: str | None = None,
                          end_correction: EndCorrection | None = None,

@@ -27,7 +27,8 @@ from rollover_kinematics.core.pipeline import FILTER_MODES, Conditioner, ImuSamp
 from rollover_kinematics.core.quality import CHANNELS, StreamRepair
 from rollover_kinematics.errors import NodeError, RolloverError
 from rollover_kinematics.io import cdr, outputs
-from rollover_kinematics.io.diagnostics import diagnostic_array_cdr
+from rollover_kinematics.core.rest import RestAttitude, start_rest_attitude
+from rollover_kinematics.io.diagnostics import diagnostic_array_cdr, rest_attitude_array_cdr
 from rollover_kinematics.io.recording import OutputSink
 from rollover_kinematics.nodes.handoff import ConditionedSink
 from rollover_kinematics.nodes.node_main import run_main
@@ -136,6 +137,7 @@ class ImuConditioner(StreamNode):
         self.last_stamp: int | None = None
         self.disorder_seen = False
         self.ending: tuple | None = None   # (problem, state): done, once all is published
+        self.rest_checks: tuple[RestAttitude, ...] = ()   # at-rest attitude, as they are made
 
     # ------------------------------------------------------------------ input
     def blocked(self) -> bool:
@@ -244,6 +246,17 @@ class ImuConditioner(StreamNode):
             self.handoff.accept_initial(q0, origin, self.core.rate_hz)
         self.q0_sent = True
         self.get_logger().info(f'offsets estimated; initial q_world_base {np.round(q0, 7)}')
+        self._check_rest_attitude(origin)
+
+    def _check_rest_attitude(self, origin: int) -> None:
+        """The bias window closed: its at-rest attitude check (core/rest.py), live on
+        /diagnostics (WARN above rest_attitude_warn_deg) and in /rollover/data_quality."""
+        p = self.params
+        check = start_rest_attitude(self.core.offsets, p.gravity, p.bias_window_s,
+                                    p.rest_attitude_warn_deg)
+        self.rest_checks += (check,)
+        (self.get_logger().warning if check.warning else self.get_logger().info)(check.line())
+        self.diagnostics_pub.publish(rest_attitude_array_cdr(origin, (check,)))
 
     def _report_quality(self, final: bool = False) -> None:
         """New findings (and at the end the whole report) on /diagnostics."""
@@ -260,7 +273,8 @@ class ImuConditioner(StreamNode):
         if not report.nominal_step_s > 0:   # fewer than 2 samples: no rate to report
             return
         stamp = self.origin_ns if self.origin_ns is not None else 0
-        message = diagnostic_array_cdr(stamp, report, self.core.offsets)
+        message = diagnostic_array_cdr(stamp, report, self.core.offsets,
+                                       rest_attitude=self.rest_checks)
         self.diagnostics_pub.publish(message)
         if final:
             self.quality_pub.publish(message)

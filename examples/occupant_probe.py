@@ -3,7 +3,7 @@
 
 A minimal downstream node, written the plain ros2/examples way (rclpy and numpy only).
 It subscribes, with the QoS the graph publishes with (reliable, transient-local, keep last
-`depth` = 20000; see "QoS" below), to
+4000; see "QoS" below), to
 
     /rollover/odometry  nav_msgs/Odometry: pose.orientation = q_world_base,
                         twist.angular = body rate w (rad/s, base_link)
@@ -16,19 +16,23 @@ pairs them by header stamp and publishes the rigid-body acceleration of the head
 
 (M = R(q_world_base), alpha = M^T angular acceleration, r = head_position_base: the head
 relative to the CG, m, base_link) on /occupant/head/accel (geometry_msgs/AccelStamped,
-frame world, the samples' stamp, angular = the angular acceleration, world). Once a
-second it logs how many messages it has received and published.
+frame world, the samples' stamp, angular = the angular acceleration, world; the same
+QoS). Once a second it logs how many messages it has received and published.
 
-QoS: the examples' usual `10` (reliable, volatile, keep last 10) loses messages here. The
-integrator publishes in bursts (when the bias window completes, the results of its 0.3 s
-at once; after any stall, what piled up), and a keep-last reader drops the oldest messages
-it has not taken yet, so its depth must cover the longest time this node falls behind;
-and a volatile reader that fell behind sometimes stopped receiving altogether (Fast DDS
-2.14 of the Jazzy wheels). Measured at publish_rate_hz 1000 on a loaded 2-core machine,
-2501 odometry messages: volatile depth 10 received 477; volatile depth 1000 all of them,
-then 2221 while the test suite ran beside it; volatile depth 20000 stopped after 527 and
-623 in 2 of 3 runs; transient-local depth 1000 1679 and 2060; transient-local depth 20000
-(the publishers' own QoS) all of them in 6 of 6 runs.
+QoS: the examples' default `10` (reliable, volatile, keep last 10) does not get every
+message here, and neither does a deeper volatile reader; the data QoS does. Measured
+live (run --rate 1.0, causal, --publish-rate 1000, composed; 2501 odometry and 2501
+accel messages; a loaded 2-core machine, Fast DDS 2.14 of the Jazzy wheels; the live
+output paced at 1.5x, live_pace; bench/probe_live.py): `10` received 167, 136, 67, 955
+and 467 of 2501 odometry messages in 5 runs (48 in 1 run and 567, 21, 0 in 3 runs
+unpaced); a node that only counts (raw, no work, so it keeps up whatever the load) with
+`10` 419, 1656, 142 (paced) and 1012, 1207, 922 (unpaced); volatile keep last 4000 357,
+344 and 2501; transient-local keep last 4000 all 2501 in 5 of 5 runs (and in its test).
+This node itself needs about 470 us of CPU per odometry/accel pair (rclpy's
+executor and deserialisation), so at 1 kHz it needs half a core and barely keeps up on
+a loaded machine: a volatile reader that falls behind here loses messages and at times
+stops receiving altogether, whatever its depth; the transient-local reader of the data
+QoS does not.
 """
 import numpy as np
 import rclpy
@@ -62,10 +66,10 @@ class OccupantProbe(Node):
     def __init__(self):
         super().__init__('occupant_probe')
         self.declare_parameter('head_position_base', [0.0, 0.35, 0.6])
-        self.declare_parameter('depth', 4000)
         self.r = np.array(self.get_parameter('head_position_base').value, dtype=float)
-        qos = QoSProfile(depth=self.get_parameter('depth').value,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)   # reliable by default
+        # the data QoS (reliable, transient-local, keep last 4000): the examples' default
+        # `10` loses messages here (see QoS above)
+        qos = QoSProfile(depth=4000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.odometry = {}      # stamp -> (M, w)
         self.accel = {}         # stamp -> (a_CG, angular acceleration), world
         self.received = {'odometry': 0, 'accel': 0}

@@ -1,6 +1,7 @@
 """examples/occupant_probe.py, a plain downstream node (reliable, transient-local, keep
-last 20000, the graph's own QoS: the examples' default of 10 loses messages, see its
-docstring), beside the live graph: rate 1.0, causal filter, publish_rate_hz 1000, composed.
+last 4000, the graph's own QoS: the examples' default of 10 loses messages here, see its
+docstring and bench/probe_live.py), beside the live graph: rate 1.0, causal filter,
+publish_rate_hz 1000, composed (the live output paced, live_pace 1.5, as `run` sets it).
 
 It must receive every message the integrator publishes (its count equals the integrator's
 end-of-stream count) and publish the head's acceleration by the rigid-body formula of
@@ -86,13 +87,18 @@ def test_occupant_probe_gets_every_message_and_the_rigid_body_acceleration(tmp_p
     assert accel_n == announced[outputs.ACCEL_TOPIC] == odometry_n
     assert published == odometry_n == len(data['rows'])
 
-    # the rigid-body formula of core/points.py on what the recorder recorded (the same
-    # messages the probe received)
+    # the rigid-body formula of core/points.py on what was recorded (imu_pipeline records
+    # every result; the probe got the published ones, every k-th: the same messages)
     out = cdr.decode_accel_stamped(cdr.CdrBlock(data['rows']))
     odometry = cdr.decode_odometry(read_topic_raw(tmp_path / 'rec', outputs.ODOMETRY_TOPIC)[1])
     accel = cdr.decode_accel_stamped(read_topic_raw(tmp_path / 'rec', outputs.ACCEL_TOPIC)[1])
-    assert np.array_equal(np.sort(out.stamps_ns), odometry.stamps_ns)
     assert np.array_equal(accel.stamps_ns, odometry.stamps_ns)
+    at = np.searchsorted(odometry.stamps_ns, np.sort(out.stamps_ns))
+    assert np.array_equal(odometry.stamps_ns[at], np.sort(out.stamps_ns))
+    odometry = cdr.OdometryArrays(*(v[at] if isinstance(v, np.ndarray) and len(v) ==
+                                    len(accel.stamps_ns) else v for v in odometry))
+    accel = cdr.AccelStampedArrays(*(v[at] if isinstance(v, np.ndarray) and len(v) ==
+                                     len(accel.stamps_ns) else v for v in accel))
     order = np.argsort(out.stamps_ns)
     q = outputs.wxyz(odometry.orientation)
     alpha_base = quat.rotate_inverse(q, accel.angular)

@@ -36,6 +36,40 @@ def test_outbox_publishes_at_most_the_room_in_order():
     assert got[1] == [bytes(r + 100) for r in rows] + [bytes(r + 100) for r in rows[:3]]
 
 
+def test_a_paced_outbox_spreads_a_backlog_and_lets_the_live_edge_through():
+    """live_pace: a backlog of 0.3 s of 1 kHz results (the bias window's) goes out at 1.5 s
+    of stamps per s of wall time, not at once; once caught up, rows go as they come; no
+    credit is saved up while nothing waits (a later backlog is spread too). A fake clock."""
+    now = [0]
+    got: list[bytes] = []
+    box = Outbox([got.append], pace=1.5, clock=lambda: now[0])
+    ms = 1_000_000
+    stamps = np.arange(300) * ms                      # 0.3 s of results at 1 kHz
+    box.put([np.zeros((300, 4), np.uint8)], stamps)
+    assert box.send(10_000).tolist() == [0]           # the first at once
+    sent = 1
+    while box:
+        now[0] += 2 * ms                              # a 2 ms tick
+        out = box.send(10_000)
+        assert len(out) <= 3, out                     # 1.5 x 2 ms of stamps per tick
+        sent += len(out)
+    assert sent == 300 and len(got) == 300
+    assert now[0] == 200 * ms                         # 0.3 s of stamps / 1.5 (not 0)
+    # caught up: the live edge (2 ms of stamps per 2 ms tick) goes out as it comes
+    for k in range(5):
+        now[0] += 2 * ms
+        box.put([np.zeros((2, 4), np.uint8)], (300 + 2 * k + np.arange(2)) * ms)
+        assert len(box.send(10_000)) == 2
+    # idle for 1 s, then a stall's backlog of 0.1 s: spread again, not released at once
+    now[0] += 1000 * ms
+    box.put([np.zeros((100, 4), np.uint8)], (400 + np.arange(100)) * ms)
+    assert len(box.send(10_000)) <= 2
+    # unpaced (replay): everything the room allows
+    plain = Outbox([got.append])
+    plain.put([np.zeros((300, 4), np.uint8)], stamps)
+    assert len(plain.send(10_000)) == 300
+
+
 @pytest.fixture
 def ros_context():
     pytest.importorskip('rclpy')
@@ -129,7 +163,8 @@ def test_small_windows_and_large_batches_stream_without_loss(tmp_path):
     reconstruct_bag(sim, tmp_path / 'ref', params, '/imu/data_raw', quiet=True)
     out = run_graph(sim, tmp_path / 'out', params, layout='separate', echo=False,
                     timeout_s=300)
-    assert all(count == (1 if topic.endswith('data_quality') else 10001)
+    once = ('/rollover/data_quality', '/tf_static', '/rollover/vehicle')
+    assert all(count == (1 if topic in once else 10001)
                for topic, (_, count) in list_topics(out).items())
     a = cdr.decode_odometry(read_topic_raw(tmp_path / 'ref', '/rollover/odometry')[1])
     b = cdr.decode_odometry(read_topic_raw(out, '/rollover/odometry')[1])

@@ -39,6 +39,7 @@ NODE_MODULES = {
     'bag_recorder': 'rollover_kinematics.nodes.bag_recorder',
     'foxglove_bridge': 'rollover_kinematics.nodes.foxglove_bridge',
 }
+LIVE_PACE = 1.5           # live_pace = this x --rate (nodes/publishing.Outbox)
 FOXGLOVE_WAIT_S = 30.0     # how long the stream waits for a Foxglove viewer to subscribe
 LAYOUTS = ('separate', 'composed')
 STOP_GRACE_S = 10.0
@@ -84,6 +85,9 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
 
     conditioner = [_p('imu_topic', imu_topic)]
     integrator = [_p('publish_rate_hz', float(publish_rate))]
+    if rate > 0:   # live: backlogs (the bias window's results) spread over time
+        conditioner.append(_p('live_pace', LIVE_PACE * float(rate)))
+        integrator.append(_p('live_pace', LIVE_PACE * float(rate)))
     if filter_mode:
         conditioner.append(_p('filter_mode', filter_mode))
         integrator.append(_p('filter_mode', filter_mode))   # it aligns the causal delays

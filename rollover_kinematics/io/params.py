@@ -42,6 +42,7 @@ NODE_PARAM_NAMES = frozenset({
     'wait_for_subscribers_s', 'filter_mode', 'filter_lag_s', 'publish_rate_hz', 'output',
     'batch_size', 'overwrite', 'gap_limit_s', 'chunk_size', 'max_in_flight', 'end_timeout_s',
     'exit_at_end', 'wait_for_nodes', 'causal_alignment', 'sample_rate_hz', 'record', 'log_time',
+    'live_pace',
 })
 
 

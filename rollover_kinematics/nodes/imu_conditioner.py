@@ -25,9 +25,9 @@ import numpy as np
 
 from rollover_kinematics.core.pipeline import FILTER_MODES, Conditioner, ImuSamples
 from rollover_kinematics.core.quality import CHANNELS, StreamRepair
+from rollover_kinematics.core.rest import RestAttitude, start_rest_attitude
 from rollover_kinematics.errors import NodeError, RolloverError
 from rollover_kinematics.io import cdr, outputs
-from rollover_kinematics.core.rest import RestAttitude, start_rest_attitude
 from rollover_kinematics.io.diagnostics import diagnostic_array_cdr, rest_attitude_array_cdr
 from rollover_kinematics.io.recording import OutputSink
 from rollover_kinematics.nodes.handoff import ConditionedSink
@@ -49,6 +49,11 @@ PARAMS = reconstruction_param_specs() + [
     Param('publish_rate_hz', 0.0, 'publish every k-th sample on /rollover/imu_filtered '
                                   '(0 = every sample; keep 0 when a separate integrator '
                                   'consumes the topic)'),
+    Param('live_pace', 0.0, 'live streams: publish no faster than this many seconds of '
+                            'stamps per second of wall time, so that a backlog (the bias '
+                            "window's results, a stall) is spread over time for shallow "
+                            'keep-last readers (0 = as fast as flow control allows; run '
+                            'sets 1.5 x --rate when --rate > 0)'),
     Param('batch_size', 2000, 'take and process at most this many samples per 2 ms tick'),
     Param('max_in_flight', 3000, 'at most this many output samples sent and not yet taken '
                                  'downstream (< the data depth, 4000): the rest waits; no '
@@ -103,7 +108,7 @@ class ImuConditioner(StreamNode):
         self.taken[self.in_name] = 0
         self.pub = self.create_publisher(Imu, outputs.IMU_FILTERED_TOPIC, data_qos())
         self.out_name = self.pub.topic_name
-        self.outbox = Outbox([raw_publish_fn(self.pub)])
+        self.outbox = Outbox([raw_publish_fn(self.pub)], pace=self.number('live_pace', 0.0))
         self.q0_pub = self.create_publisher(QuaternionStamped, outputs.INITIAL_ORIENTATION_TOPIC,
                                             latched_qos())
         self.q0_name = self.q0_pub.topic_name

@@ -54,6 +54,11 @@ PARAMS = reconstruction_param_specs() + [
                                  'stamps of the first conditioned samples)'),
     Param('publish_rate_hz', 0.0, 'publish every k-th result, k = sample rate / this '
                                   '(0 = every sample, as when recording); CLI --publish-rate'),
+    Param('live_pace', 0.0, 'live streams: publish no faster than this many seconds of '
+                            'stamps per second of wall time, so that a backlog (the bias '
+                            "window's results, a stall) is spread over time for shallow "
+                            'keep-last readers (0 = as fast as flow control allows; run '
+                            'sets 1.5 x --rate when --rate > 0)'),
     Param('batch_size', 2000, 'take and process at most this many samples per 2 ms tick'),
     Param('max_in_flight', 3000, 'at most this many output samples sent and not yet taken '
                                  'downstream (< the data depth, 4000): the rest waits; no '
@@ -93,7 +98,8 @@ class KinematicsIntegratorNode(StreamNode):
         self.pubs = [self.create_publisher(message_class(t.row.msgtype), t.topic, data_qos())
                      for t in outputs.output_topics(outputs.INTEGRATOR, self.params.point_names)]
         self.out_names = [p.topic_name for p in self.pubs]
-        self.outbox = Outbox([raw_publish_fn(p) for p in self.pubs])
+        self.outbox = Outbox([raw_publish_fn(p) for p in self.pubs],
+                             pace=self.number('live_pace', 0.0))
         for name in self.out_names:
             self.sent[name] = 0
         self.in_name = 'direct hand-off'

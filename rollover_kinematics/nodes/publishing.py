@@ -65,6 +65,9 @@ def publish_rows(fn: Callable[[bytes], None], rows: np.ndarray,
     return count
 
 
+PACE_CREDIT_NS = 4_000_000   # a paced Outbox resuming after idle: two ticks' worth
+
+
 class Outbox:
     """Rows waiting to be published on one or more topics in lockstep (row i of every
     topic belongs to the same sample), sent in slices that flow control allows.
@@ -75,13 +78,27 @@ class Outbox:
     for the next tick, and the node takes no input while anything waits (no deadlock:
     publishing a whole processed batch at once could overflow the history, after which
     the consumer's progress never reaches what the node waits for).
+
+    `pace` > 0 (live streams, `live_pace`): rows are released no faster than `pace`
+    seconds of their stamps per second of wall time, counted from the last row sent (no
+    credit is saved up while nothing waits). A backlog (the bias window's results, which
+    come all at once when it closes; what piled up in a stall) then reaches consumers
+    spread over time at a multiple of the stream's own pace instead of in one burst that
+    overflows a shallow keep-last reader; the live edge, which comes at the stream's pace,
+    goes out as it comes.
     """
 
-    def __init__(self, fns: Sequence[Callable[[bytes], None]]):
+    def __init__(self, fns: Sequence[Callable[[bytes], None]], pace: float = 0.0,
+                 clock: Callable[[], int] = time.monotonic_ns):
         self.fns = list(fns)
         self.queue: deque[tuple[list[np.ndarray], np.ndarray]] = deque()
         self.pos = 0            # rows of the queue's head already sent
         self.waiting = 0
+        self.pace = float(pace)
+        self.clock = clock
+        self.edge: float | None = None    # stamps up to here may go (pace > 0)
+        self.t_edge = 0
+        self.caught_up = False            # the last send emptied the queue
 
     def __len__(self) -> int:
         return self.waiting
@@ -93,13 +110,19 @@ class Outbox:
             self.waiting += len(stamps)
 
     def send(self, room: int, times: list[int] | None = None) -> np.ndarray:
-        """Publish at most `room` rows of every topic; the stamps of the rows sent.
-        With `times`, the wall time of each publish on the first topic (tracing)."""
+        """Publish at most `room` rows of every topic (and, paced, only those due); the
+        stamps of the rows sent. With `times`, the wall time of each publish on the first
+        topic (tracing)."""
         sent = []
+        edge = self._edge()
         while room > 0 and self.queue:
             blocks, stamps = self.queue[0]
             a = self.pos
             b = min(len(stamps), a + room)
+            if edge is not None:
+                b = a + int(np.searchsorted(stamps[a:b], edge, side='right'))
+                if b == a:
+                    break
             for k, (fn, rows) in enumerate(zip(self.fns, blocks)):
                 publish_rows(fn, rows[a:b], times if k == 0 else None)
             sent.append(stamps[a:b])
@@ -109,7 +132,26 @@ class Outbox:
             if b == len(stamps):
                 self.queue.popleft()
                 self.pos = 0
+        if edge is not None and sent and not self.queue:
+            self.edge = float(sent[-1][-1])       # caught up: no credit saved up
+            self.caught_up = True
         return np.concatenate(sent) if sent else np.empty(0, np.int64)
+
+    def _edge(self) -> float | None:
+        """The latest stamp that may go now (None: not paced)."""
+        if self.pace <= 0 or not self.queue:
+            return None
+        now = self.clock()
+        head = float(self.queue[0][1][self.pos])
+        if self.edge is None:
+            self.edge = head
+        else:    # after an idle spell at most PACE_CREDIT_NS of wall time counts
+            elapsed = now - self.t_edge
+            self.edge += (min(elapsed, PACE_CREDIT_NS) if self.caught_up else elapsed) * self.pace
+        self.t_edge = now
+        self.caught_up = False
+        self.edge = max(self.edge, head)     # the next row is always due (a gap in stamps)
+        return self.edge
 
 
 # Taking raw messages from the tick instead of per-message executor callbacks: the

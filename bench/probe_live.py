@@ -1,0 +1,175 @@
+#!/usr/bin/env python3
+"""Does a plain downstream node get every message live? examples/occupant_probe.py beside
+the live graph (rate 1.0, causal, --publish-rate 1000, composed), as test/test_occupant_probe.py
+runs it: received / published (the integrator's end-of-stream count) per run.
+
+    python bench/probe_live.py [--runs 5] [--qos 10|tl4000|v4000] [--pace 1.5] [--seconds 2.5]
+
+--qos: the probe's subscriptions: `10` (the example as written: reliable, volatile, keep
+last 10), `tl4000` (reliable, transient-local, keep last 4000: the data QoS), `v4000`
+(reliable, volatile, keep last 4000); the example's code is not changed, its
+create_subscription is given the other profile. --pace: the pipeline's live_pace (0 = off;
+`run` sets 1.5 at rate 1.0). --cost: also the probe's own ceiling (pairs/s and CPU per
+pair when fed as fast as DDS delivers, no loss). Figures, never assertions; the machine's
+load is printed with them. Private ROS_DOMAIN_ID, loopback-only Fast DDS profile.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import signal
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+PROBE = REPO / 'examples' / 'occupant_probe.py'
+PARAMS = REPO / 'config' / 'j2114_dolly.yaml'
+CONSUMER = 'probe'
+
+
+def qos_profile(name: str):
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    if name == '10':
+        return 10
+    durability = DurabilityPolicy.TRANSIENT_LOCAL if name.startswith('tl') else \
+        DurabilityPolicy.VOLATILE
+    return QoSProfile(depth=int(name.lstrip('tlv')), durability=durability)
+
+
+def as_probe(qos: str) -> None:
+    """Run the example with its subscriptions' QoS replaced by `qos`."""
+    import rclpy.node
+    sys.path.insert(0, str(PROBE.parent))
+    original = rclpy.node.Node.create_subscription
+    profile = qos_profile(qos)
+
+    def create_subscription(self, msg_type, topic, callback, _qos, **kwargs):
+        return original(self, msg_type, topic, callback, profile, **kwargs)
+    rclpy.node.Node.create_subscription = create_subscription
+    import occupant_probe
+    occupant_probe.main(sys.argv[:1] + [a for a in sys.argv if a.startswith(('--ros-args', '-p'))
+                                        or ':=' in a])
+
+
+def as_counter(qos: str) -> None:
+    """A consumer that only counts (raw subscriptions: no deserialisation, no work), so
+    that it keeps up whatever the load: what is lost to it is lost to bursts and DDS."""
+    import rclpy
+    from geometry_msgs.msg import AccelStamped
+    from nav_msgs.msg import Odometry
+    rclpy.init()
+    node = rclpy.create_node('occupant_probe')
+    counts = {'odometry': 0, 'accel': 0}
+
+    def counter(key):
+        def on_msg(_msg):
+            counts[key] += 1
+        return on_msg
+    node.create_subscription(Odometry, '/rollover/odometry', counter('odometry'),
+                             qos_profile(qos), raw=True)
+    node.create_subscription(AccelStamped, '/rollover/accel', counter('accel'),
+                             qos_profile(qos), raw=True)
+    last = [None]
+
+    def report():
+        if counts != last[0]:
+            last[0] = dict(counts)
+            node.get_logger().info(f'received {counts}')
+    node.create_timer(1.0, report)
+    node.get_logger().info('head at: counting only')
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    print(f'occupant_probe: received {counts["odometry"]} odometry, {counts["accel"]} accel',
+          flush=True)
+
+
+def one_run(bag: Path, work: Path, qos: str, pace: float) -> tuple[int, int, int, float]:
+    """(odometry received, accel received, odometry published, graph s) of one live run."""
+    from rollover_kinematics.graph.runner import Graph, child_env, graph_commands
+    env = child_env()
+    extra = {'imu_pipeline': ['-p', f'live_pace:={pace}']}
+    consumer = [sys.executable, __file__, f'--as-{CONSUMER}', qos]
+    side = Graph({'occupant_probe': consumer}, env, echo=False)
+    graph = Graph(graph_commands(bag, work / 'rec', PARAMS, 1.0, 'causal', 1000.0, 'composed',
+                                 extra=extra), env, echo=False, require_end=True)
+    side.start()
+    try:
+        deadline = time.monotonic() + 120
+        while not any('head at' in x for x in side.tails['occupant_probe']):
+            if time.monotonic() > deadline or side.procs['occupant_probe'].poll() is not None:
+                raise SystemExit('\n'.join(side.tails['occupant_probe']))
+            time.sleep(0.05)
+        t0 = time.monotonic()
+        graph.start()
+        graph.wait(300)
+        seconds = time.monotonic() - t0
+        log = '\n'.join(graph.tails['imu_pipeline'])
+        published = int(re.search(r'\[kinematics_integrator\]: end of stream .*? sent (\d+) on '
+                                  r'each of', log).group(1))
+        # the probe takes what is still queued: until its once-a-second report stays put
+        quiet_since, lines = time.monotonic(), len(side.tails['occupant_probe'])
+        while time.monotonic() - quiet_since < 2.5:
+            if len(side.tails['occupant_probe']) != lines:
+                quiet_since, lines = time.monotonic(), len(side.tails['occupant_probe'])
+            time.sleep(0.1)
+        side.procs['occupant_probe'].send_signal(signal.SIGINT)
+        side.procs['occupant_probe'].wait(timeout=60)
+        side.pumps['occupant_probe'].join(timeout=10)
+    finally:
+        graph.stop()
+        side.stop()
+    found = [re.search(r'occupant_probe: received (\d+) odometry, (\d+) accel', x)
+             for x in side.tails['occupant_probe']]
+    odometry, accel = (int(v) for v in [m for m in found if m][-1].groups())
+    return odometry, accel, published, seconds
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--runs', type=int, default=5)
+    parser.add_argument('--qos', default='10')
+    parser.add_argument('--pace', type=float, default=1.5)
+    parser.add_argument('--seconds', type=float, default=2.5)
+    parser.add_argument('--consumer', choices=('probe', 'counter'), default='probe',
+                        help='the example, or a node that only counts (raw, no work)')
+    parser.add_argument('--as-probe', help=argparse.SUPPRESS)
+    parser.add_argument('--as-counter', help=argparse.SUPPRESS)
+    args, _ = parser.parse_known_args()
+    if args.as_probe:
+        as_probe(args.as_probe)
+        return 0
+    if args.as_counter:
+        as_counter(args.as_counter)
+        return 0
+    global CONSUMER
+    CONSUMER = args.consumer
+    from rollover_kinematics.commands.simulate import simulate_bag
+    with tempfile.TemporaryDirectory(prefix='probe_live_') as tmp:
+        tmp = Path(tmp)
+        simulate_bag(tmp / 'sim', 10000.0, args.seconds, 'none', 0)
+        rows = []
+        for run in range(args.runs):
+            work = tmp / f'run{run}'
+            work.mkdir()
+            odometry, accel, published, seconds = one_run(tmp / 'sim', work, args.qos,
+                                                          args.pace)
+            rows.append((odometry, accel, published))
+            print(f'run {run + 1}: {args.consumer}, qos {args.qos}, live_pace '
+                  f'{args.pace:g}: received {odometry}/{published} odometry, '
+                  f'{accel}/{published} accel '
+                  f'(graph {seconds:.1f} s, load {os.getloadavg()[0]:.1f})', flush=True)
+        complete = sum(o == a == p for o, a, p in rows)
+        print(f'{args.consumer}, qos {args.qos}, live_pace {args.pace:g}: every message in '
+              f'{complete} of {len(rows)} runs; odometry received/published '
+              f'{", ".join(f"{o}/{p}" for o, _, p in rows)}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -24,7 +24,8 @@ OUTPUT_TOPICS = {
     outputs.EULER_TOPIC: cdr.VECTOR3_STAMPED,
     '/rollover/data_quality': 'diagnostic_msgs/msg/DiagnosticArray',
     '/tf': 'tf2_msgs/msg/TFMessage',          # io/visual: world -> base_link per sample
-    '/tf_static': 'tf2_msgs/msg/TFMessage', '/rollover/vehicle': 'visualization_msgs/msg/MarkerArray',
+    '/tf_static': 'tf2_msgs/msg/TFMessage',
+    '/rollover/vehicle': 'visualization_msgs/msg/MarkerArray',
 }
 
 

@@ -4,8 +4,9 @@ Exit status: 0 done (or stopped by SIGINT/SIGTERM), 1 crashed (a traceback) or l
 samples / reported a problem, 2 bad input: cannot start (a RolloverError: bad parameter,
 missing file; rclpy's ParameterException: a parameter of the wrong type; a parameter file
 that rcl or io.params refuses), refused its data (StreamNode.refuse), or a RolloverError
-raised while spinning (a damaged chunk met mid-stream: its exit_status, no traceback). A non-zero status
-ends with one line `<prog>: error: <reason>` on stderr (`run` reports that line).
+raised while spinning (a damaged chunk met mid-stream: its exit_status, no traceback).
+A non-zero status ends with one line `<prog>: error: <reason>` on stderr (`run` reports
+that line).
 
 Started by `run` (PARENT_PID_VAR set), a node stops as on SIGTERM when `run` is gone:
 the kernel sends it SIGTERM (prctl PR_SET_PDEATHSIG), and the spin loop checks its parent

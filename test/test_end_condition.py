@@ -410,3 +410,40 @@ def test_live_start_window_check_from_the_offsets_alone():
         batch = _run(record, sim, sim.gyro_body, sim.accel_body,
                      initial_orientation_rpy_deg=rpy).rest_attitude[0]
         assert check.angle_deg == pytest.approx(batch.angle_deg, abs=1e-12)
+
+
+def test_a_streams_rest_tail_checks_the_end_window_as_the_batch_check_does():
+    """core/rest.RestTail (the integrator's end-window check of a stream): the last 2 s of
+    conditioned samples, pushed in small pieces, give the batch check's end window and
+    angle; a tilted specific force warns; a record that does not end at rest: None."""
+    from rollover_kinematics.core import quaternion as quat
+    from rollover_kinematics.core.rest import END_TAIL_S, RestTail, end_rest_attitude
+    rate, g = 1000.0, 9.80665
+    t = np.arange(int(5.0 * rate) + 1) / rate
+    stamps = DEFAULT_STAMP_BASE_NS + np.round(t * 1e9).astype(np.int64)
+    q = np.tile(quat.from_rpy(*np.radians([30.0, -10.0, 5.0])), (t.size, 1))
+    gyro = np.zeros((t.size, 3))
+    gyro[t < 4.2] = [1.0, 0.5, 0.0]                    # moving until 4.2 s, then at rest
+    accel = quat.rotate_inverse(q, np.array([0.0, 0.0, g]))
+    for tilt_deg, warns in ((0.0, False), (5.0, True)):
+        measured = accel.copy()
+        rest = t >= 4.2
+        measured[rest] = quat.rotate(quat.from_rpy(*np.radians([tilt_deg, 0.0, 0.0])),
+                                     accel[rest])
+        tail = RestTail()
+        for a in range(0, t.size, 37):                 # a live stream's small pieces
+            tail.push(stamps[a:a + 37], gyro[a:a + 37], measured[a:a + 37], q[a:a + 37])
+        check = tail.check(int(stamps[0]), g, 3.0, 0.3)
+        zero = np.zeros(3)
+        window = detect_end_window(t, gyro, measured, Offsets(zero, zero, q[0], 0, zero, zero),
+                                   g, True, 0.3)
+        batch = end_rest_attitude(window, measured, zero, q, g, 3.0)
+        assert check.window == 'end' and check.warning == warns
+        assert abs(check.window_s[0] - batch.window_s[0]) <= 0.05      # block boundaries
+        assert check.window_s[1] == pytest.approx(batch.window_s[1], abs=1e-9)
+        assert check.angle_deg == pytest.approx(batch.angle_deg, abs=1e-6)
+        assert (check.angle_deg > 3.0) if warns else (check.angle_deg < 1e-6)
+        assert sum(len(c[0]) for c in tail.chunks) <= END_TAIL_S * rate + 2 * 37
+    moving = RestTail()
+    moving.push(stamps, np.ones((t.size, 3)), accel, q)
+    assert moving.check(int(stamps[0]), g, 3.0, 0.3) is None

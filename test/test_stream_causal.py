@@ -141,3 +141,35 @@ def test_causal_run_reports_the_at_rest_attitude_check_live(sim_bag, tmp_path, a
     assert level == (1 if warns else 0), message
     angle = float(message.split('differ by ')[1].split(' deg')[0])
     assert (angle > 20.0) if warns else (angle < 3.0), message
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.parametrize('attitude, warns', [('right', False), ('wrong', True)])
+def test_causal_run_checks_the_end_window_when_the_stream_ends_at_rest(tmp_path, attitude,
+                                                                       warns):
+    """Issue 12, the end window: a simulated ditch roll-over ends at rest; at the end of
+    the stream the integrator checks the attitude there (core/rest.RestTail) and says so
+    (its log, /diagnostics), WARN above rest_attitude_warn_deg; 10 deg of initial roll
+    given wrong are still about that far off at the end."""
+    from rollover_kinematics.commands.simulate import write_params_file
+    simulate_bag(tmp_path / 'sim', 10000.0, None, 'none', 0, scenario_name='ditch')
+    params = tmp_path / 'ditch.yaml'
+    write_params_file(params, 'ditch', 10000.0, False)
+    if attitude == 'wrong':
+        text = params.read_text()
+        head, _, rest = text.partition('initial_orientation_rpy_deg: [')
+        roll, _, tail = rest.partition(',')
+        params.write_text(f'{head}initial_orientation_rpy_deg: [{float(roll) + 10.0},{tail}')
+    out = tmp_path / 'out'
+    proc = _run(str(tmp_path / 'sim'), '-o', str(out), '--params', str(params),
+                '--filter-mode', 'causal')
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    lines = [x for x in proc.stderr.splitlines()
+             if '[kinematics_integrator]' in x and 'at-rest attitude check, end window' in x]
+    assert len(lines) == 1, proc.stderr[-4000:]
+    assert ('WARNING: at-rest attitude check' in lines[0]) == warns, lines[0]
+    angle = float(lines[0].split('differ by ')[1].split(' deg')[0])
+    assert (angle > 5.0) if warns else (angle < 1.0), lines[0]
+    level, message = _rest_statuses(out)['rollover_kinematics: at-rest attitude (end window)']
+    assert level == 0 and 'checked by kinematics_integrator' in message, message

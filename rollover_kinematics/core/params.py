@@ -146,7 +146,10 @@ PARAM_DESCRIPTIONS: dict[str, str] = {
                             'equals it (offline only)',
     'rest_attitude_warn_deg': 'warn when, at rest (bias window, end window), the measured '
                               'specific force and the reconstructed gravity direction differ by '
-                              'more than this, deg (wrong axes, initial attitude or gyro scale)',
+                              'more than this, deg (wrong axes, initial attitude or gyro scale); '
+                              'a stream reports the bias window when it closes and the end '
+                              'window (of its last 2 s) at its end, in the log and on '
+                              '/diagnostics',
     'accel_offset': "accelerometer offsets: 'window' (the bias-window mean minus the gravity "
                     "reading of the initial attitude is removed) or 'none' (a calibrated "
                     'sensor: nothing removed, the accelerometer taken as it reads, gravity '

@@ -202,3 +202,61 @@ def detect_end_window(t_s: np.ndarray, gyro: np.ndarray, accel: np.ndarray, offs
              f'last {MIN_END_WINDOW_S:g} s: {tail.text()}')
     raise DataError(f'end_condition rest: the record does not end at rest for at least '
                     f'{MIN_END_WINDOW_S:g} s ({found}); give end_window_s, or end_condition: none')
+
+
+END_TAIL_S = 2.0           # s: a stream keeps this much of its end for the end window
+END_BY_STREAM = ('at-rest attitude check, end window: checked by kinematics_integrator at '
+                 'the end of the stream (its log and /diagnostics)')
+
+
+class RestTail:
+    """The last `keep_s` of a stream's conditioned samples (offsets removed) and their
+    attitudes, for the end window's at-rest attitude check when the stream ends (a stream
+    does not keep the whole record: the end window is at most about `keep_s` long).
+
+    The window is found as `detect_end_window` finds it, but from quietness alone (rates
+    and specific force steady): the samples have the accelerometer bias removed, which
+    shifts |f| away from g when that bias is wrong (a wrong initial attitude), so the
+    batch criterion |f| = g is not applied here; the angle is the batch check's
+    (offset-corrected mean specific force against the mean reconstructed gravity)."""
+
+    def __init__(self, keep_s: float = END_TAIL_S) -> None:
+        self.keep_ns = int(keep_s * 1e9)
+        self.chunks: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def push(self, stamps_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
+             q_world_base: np.ndarray) -> None:
+        """Samples in stamp order: rad/s and m/s^2 (N, 3) base_link, q (N, 4) w first."""
+        if len(stamps_ns) == 0:
+            return
+        self.chunks.append((np.asarray(stamps_ns, np.int64), np.asarray(gyro, float),
+                            np.asarray(accel, float), np.asarray(q_world_base, float)))
+        last = int(self.chunks[-1][0][-1])
+        while len(self.chunks) > 1 and int(self.chunks[1][0][0]) <= last - self.keep_ns:
+            self.chunks.pop(0)         # whole chunks older than keep_s
+
+    def check(self, origin_ns: int, gravity: float, warn_deg: float,
+              earliest_s: float) -> RestAttitude | None:
+        """The end window's check (`detect_end_window` on the tail, no earlier than
+        `earliest_s` from the first sample `origin_ns`); None when the stream does not end
+        at rest for MIN_END_WINDOW_S."""
+        if not self.chunks:
+            return None
+        stamps, gyro, accel, q = (np.concatenate(parts) for parts in zip(*self.chunks))
+        keep = stamps > stamps[-1] - self.keep_ns
+        stamps, gyro, accel, q = stamps[keep], gyro[keep], accel[keep], q[keep]
+        if stamps.size < 2:
+            return None
+        start_s = (int(stamps[0]) - int(origin_ns)) / 1e9
+        t_s = (stamps - stamps[0]) / 1e9
+        zero = np.zeros(3)
+        removed = Offsets(zero, zero, np.array([1.0, 0.0, 0.0, 0.0]), 0, zero, zero)
+        last = t_s >= t_s[-1] - MIN_END_WINDOW_S
+        steady = float(np.linalg.norm(accel[last].mean(axis=0)))   # |f| = g: not a criterion
+        window = detect_end_window(t_s, gyro, accel, removed, steady, False,
+                                   max(0.0, earliest_s - start_s))
+        if window is None:
+            return None
+        check = end_rest_attitude(window, accel, zero, q, gravity, warn_deg)
+        return check._replace(window_s=(window.window_s[0] + start_s,
+                                        window.window_s[1] + start_s))

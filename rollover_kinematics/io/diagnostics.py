@@ -85,16 +85,17 @@ def _rest_attitude_status(store, check: RestAttitude):
 
 
 def rest_statuses(store, end_condition: str | None, correction: EndCorrection | None,
-                  rest_attitude: tuple[RestAttitude, ...], gravity: float | None = None) -> list:
+                  rest_attitude: tuple[RestAttitude, ...], gravity: float | None = None,
+                  end_note: str = END_NOT_CHECKED) -> list:
     """The end-condition status (when `end_condition` is given; it records `gravity`, m/s^2,
-    for the report) and one per at-rest check (a note when the record does not end at
-    rest)."""
+    for the report) and one per at-rest check (`end_note` when there is no end window's:
+    by default that the record does not end at rest)."""
     statuses = [] if end_condition is None else [
         _end_condition_status(store, end_condition, correction, gravity)]
     statuses += [_rest_attitude_status(store, check) for check in rest_attitude]
     if rest_attitude and all(check.window != 'end' for check in rest_attitude):
         statuses.append(_status(store, OK, REST_ATTITUDE_STATUS.format(window='end window'),
-                                END_NOT_CHECKED, {}))
+                                end_note, {}))
     return statuses
 
 
@@ -138,7 +139,8 @@ def diagnostic_array_cdr(stamp_ns: int, report: QualityReport, offsets: Offsets 
                          end_correction: EndCorrection | None = None,
                          rest_attitude: tuple[RestAttitude, ...] = (),
                          gravity: float | None = None,
-                         plausibility: tuple[Finding, ...] | None = None) -> bytes:
+                         plausibility: tuple[Finding, ...] | None = None,
+                         end_note: str = END_NOT_CHECKED) -> bytes:
     """One DiagnosticArray: a data-quality status, (if known) an offsets status, (if
     checked) the plausibility status and the statuses of `rest_statuses`."""
     store = jazzy_typestore()
@@ -159,7 +161,8 @@ def diagnostic_array_cdr(stamp_ns: int, report: QualityReport, offsets: Offsets 
         statuses.append(_offsets_status(store, offsets))
     if plausibility is not None:
         statuses.append(_plausibility_status(store, tuple(plausibility)))
-    statuses += rest_statuses(store, end_condition, end_correction, rest_attitude, gravity)
+    statuses += rest_statuses(store, end_condition, end_correction, rest_attitude, gravity,
+                              end_note)
     message = store.types[DIAGNOSTIC_ARRAY](header=header, status=statuses)
     return bytes(store.serialize_cdr(message, DIAGNOSTIC_ARRAY))
 

@@ -25,7 +25,7 @@ import numpy as np
 
 from rollover_kinematics.core.pipeline import FILTER_MODES, Conditioner, ImuSamples
 from rollover_kinematics.core.quality import CHANNELS, StreamRepair
-from rollover_kinematics.core.rest import RestAttitude, start_rest_attitude
+from rollover_kinematics.core.rest import END_BY_STREAM, RestAttitude, start_rest_attitude
 from rollover_kinematics.errors import NodeError, RolloverError
 from rollover_kinematics.io import cdr, outputs
 from rollover_kinematics.io.diagnostics import diagnostic_array_cdr, rest_attitude_array_cdr
@@ -279,7 +279,7 @@ class ImuConditioner(StreamNode):
             return
         stamp = self.origin_ns if self.origin_ns is not None else 0
         message = diagnostic_array_cdr(stamp, report, self.core.offsets,
-                                       rest_attitude=self.rest_checks)
+                                       rest_attitude=self.rest_checks, end_note=END_BY_STREAM)
         self.diagnostics_pub.publish(message)
         if final:
             self.quality_pub.publish(message)

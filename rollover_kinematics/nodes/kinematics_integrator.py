@@ -25,6 +25,7 @@ from rollover_kinematics.core.pipeline import (
     KinematicsStream,
     nominal_rate_hz,
 )
+from rollover_kinematics.core.rest import END_NOT_CHECKED, RestTail
 from rollover_kinematics.errors import NodeError, RolloverError
 from rollover_kinematics.io import cdr, outputs
 from rollover_kinematics.io.recording import OutputSink
@@ -110,6 +111,8 @@ class KinematicsIntegratorNode(StreamNode):
             self.taken[self.in_name] = 0
             self.q0_sub = self.create_subscription(
                 QuaternionStamped, outputs.INITIAL_ORIENTATION_TOPIC, self._on_q0, latched_qos())
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.inbox = Inbox(timed=self.tracing)
         self.ended = False        # direct mode: the conditioner said end of stream
         self.end_problem = False
@@ -132,6 +135,7 @@ class KinematicsIntegratorNode(StreamNode):
         self.ended = False
         self.end_problem = False
         self.ending: tuple | None = None   # (problem, state): done, once all is published
+        self.tail = RestTail()             # the stream's end, for its at-rest attitude check
 
     # ------------------------------------------------------------------ input
     def _on_q0(self, msg) -> None:
@@ -266,6 +270,9 @@ class KinematicsIntegratorNode(StreamNode):
             if chunk is None:
                 continue
             n = len(chunk.kinematics.stamps_ns)
+            if len(chunk.conditioned.stamps_ns) == n:
+                self.tail.push(chunk.conditioned.stamps_ns, chunk.conditioned.gyro,
+                               chunk.conditioned.accel, chunk.kinematics.q_world_base)
             keep, self.is_input = self.is_input[:n], self.is_input[n:]
             self._publish(outputs.chunk_topics(chunk, outputs.INTEGRATOR), np.flatnonzero(keep))
 
@@ -315,9 +322,23 @@ class KinematicsIntegratorNode(StreamNode):
         elif self.core is not None and not self.failed:
             self._integrate(ImuSamples(np.empty(0, np.int64), np.empty((0, 3)),
                                        np.empty((0, 3))), np.empty(0, bool), final=True)
+            self._check_end_at_rest()
         problem = self.lost_input() or problem
         self.ending = (problem, state)
         self._end_when_sent()
+
+    def _check_end_at_rest(self) -> None:
+        """The end window's at-rest attitude check (core/rest.RestTail) when the stream
+        ends at rest: logged (WARN above rest_attitude_warn_deg) and on /diagnostics."""
+        from rollover_kinematics.io.diagnostics import rest_attitude_array_cdr
+        p = self.params
+        check = self.tail.check(int(self.origin_ns), p.gravity, p.rest_attitude_warn_deg,
+                                p.bias_window_s[1])
+        if check is None:
+            self.get_logger().info(END_NOT_CHECKED)
+            return
+        (self.get_logger().warning if check.warning else self.get_logger().info)(check.line())
+        self.diagnostics_pub.publish(rest_attitude_array_cdr(int(self.origin_ns), (check,)))
 
     def _end_when_sent(self) -> None:
         """End the stream once the outbox is empty (every result published); the

@@ -25,9 +25,10 @@ import numpy as np
 
 from rollover_kinematics.core.pipeline import FILTER_MODES, Conditioner, ImuSamples
 from rollover_kinematics.core.quality import CHANNELS, StreamRepair
+from rollover_kinematics.core.rest import END_BY_STREAM, RestAttitude, start_rest_attitude
 from rollover_kinematics.errors import NodeError, RolloverError
 from rollover_kinematics.io import cdr, outputs
-from rollover_kinematics.io.diagnostics import diagnostic_array_cdr
+from rollover_kinematics.io.diagnostics import diagnostic_array_cdr, rest_attitude_array_cdr
 from rollover_kinematics.io.recording import OutputSink
 from rollover_kinematics.nodes.handoff import ConditionedSink
 from rollover_kinematics.nodes.node_main import run_main
@@ -48,6 +49,11 @@ PARAMS = reconstruction_param_specs() + [
     Param('publish_rate_hz', 0.0, 'publish every k-th sample on /rollover/imu_filtered '
                                   '(0 = every sample; keep 0 when a separate integrator '
                                   'consumes the topic)'),
+    Param('live_pace', 0.0, 'live streams: publish no faster than this many seconds of '
+                            'stamps per second of wall time, so that a backlog (the bias '
+                            "window's results, a stall) is spread over time for shallow "
+                            'keep-last readers (0 = as fast as flow control allows; run '
+                            'sets 1.5 x --rate when --rate > 0)'),
     Param('batch_size', 2000, 'take and process at most this many samples per 2 ms tick'),
     Param('max_in_flight', 3000, 'at most this many output samples sent and not yet taken '
                                  'downstream (< the data depth, 4000): the rest waits; no '
@@ -102,7 +108,7 @@ class ImuConditioner(StreamNode):
         self.taken[self.in_name] = 0
         self.pub = self.create_publisher(Imu, outputs.IMU_FILTERED_TOPIC, data_qos())
         self.out_name = self.pub.topic_name
-        self.outbox = Outbox([raw_publish_fn(self.pub)])
+        self.outbox = Outbox([raw_publish_fn(self.pub)], pace=self.number('live_pace', 0.0))
         self.q0_pub = self.create_publisher(QuaternionStamped, outputs.INITIAL_ORIENTATION_TOPIC,
                                             latched_qos())
         self.q0_name = self.q0_pub.topic_name
@@ -136,6 +142,7 @@ class ImuConditioner(StreamNode):
         self.last_stamp: int | None = None
         self.disorder_seen = False
         self.ending: tuple | None = None   # (problem, state): done, once all is published
+        self.rest_checks: tuple[RestAttitude, ...] = ()   # at-rest attitude, as they are made
 
     # ------------------------------------------------------------------ input
     def blocked(self) -> bool:
@@ -244,6 +251,17 @@ class ImuConditioner(StreamNode):
             self.handoff.accept_initial(q0, origin, self.core.rate_hz)
         self.q0_sent = True
         self.get_logger().info(f'offsets estimated; initial q_world_base {np.round(q0, 7)}')
+        self._check_rest_attitude(origin)
+
+    def _check_rest_attitude(self, origin: int) -> None:
+        """The bias window closed: its at-rest attitude check (core/rest.py), live on
+        /diagnostics (WARN above rest_attitude_warn_deg) and in /rollover/data_quality."""
+        p = self.params
+        check = start_rest_attitude(self.core.offsets, p.gravity, p.bias_window_s,
+                                    p.rest_attitude_warn_deg)
+        self.rest_checks += (check,)
+        (self.get_logger().warning if check.warning else self.get_logger().info)(check.line())
+        self.diagnostics_pub.publish(rest_attitude_array_cdr(origin, (check,)))
 
     def _report_quality(self, final: bool = False) -> None:
         """New findings (and at the end the whole report) on /diagnostics."""
@@ -260,7 +278,8 @@ class ImuConditioner(StreamNode):
         if not report.nominal_step_s > 0:   # fewer than 2 samples: no rate to report
             return
         stamp = self.origin_ns if self.origin_ns is not None else 0
-        message = diagnostic_array_cdr(stamp, report, self.core.offsets)
+        message = diagnostic_array_cdr(stamp, report, self.core.offsets,
+                                       rest_attitude=self.rest_checks, end_note=END_BY_STREAM)
         self.diagnostics_pub.publish(message)
         if final:
             self.quality_pub.publish(message)

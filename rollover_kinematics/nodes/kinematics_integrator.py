@@ -25,6 +25,7 @@ from rollover_kinematics.core.pipeline import (
     KinematicsStream,
     nominal_rate_hz,
 )
+from rollover_kinematics.core.rest import END_NOT_CHECKED, RestTail
 from rollover_kinematics.errors import NodeError, RolloverError
 from rollover_kinematics.io import cdr, outputs
 from rollover_kinematics.io.recording import OutputSink
@@ -54,6 +55,11 @@ PARAMS = reconstruction_param_specs() + [
                                  'stamps of the first conditioned samples)'),
     Param('publish_rate_hz', 0.0, 'publish every k-th result, k = sample rate / this '
                                   '(0 = every sample, as when recording); CLI --publish-rate'),
+    Param('live_pace', 0.0, 'live streams: publish no faster than this many seconds of '
+                            'stamps per second of wall time, so that a backlog (the bias '
+                            "window's results, a stall) is spread over time for shallow "
+                            'keep-last readers (0 = as fast as flow control allows; run '
+                            'sets 1.5 x --rate when --rate > 0)'),
     Param('batch_size', 2000, 'take and process at most this many samples per 2 ms tick'),
     Param('max_in_flight', 3000, 'at most this many output samples sent and not yet taken '
                                  'downstream (< the data depth, 4000): the rest waits; no '
@@ -93,7 +99,8 @@ class KinematicsIntegratorNode(StreamNode):
         self.pubs = [self.create_publisher(message_class(t.row.msgtype), t.topic, data_qos())
                      for t in outputs.output_topics(outputs.INTEGRATOR, self.params.point_names)]
         self.out_names = [p.topic_name for p in self.pubs]
-        self.outbox = Outbox([raw_publish_fn(p) for p in self.pubs])
+        self.outbox = Outbox([raw_publish_fn(p) for p in self.pubs],
+                             pace=self.number('live_pace', 0.0))
         for name in self.out_names:
             self.sent[name] = 0
         self.in_name = 'direct hand-off'
@@ -104,6 +111,8 @@ class KinematicsIntegratorNode(StreamNode):
             self.taken[self.in_name] = 0
             self.q0_sub = self.create_subscription(
                 QuaternionStamped, outputs.INITIAL_ORIENTATION_TOPIC, self._on_q0, latched_qos())
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.inbox = Inbox(timed=self.tracing)
         self.ended = False        # direct mode: the conditioner said end of stream
         self.end_problem = False
@@ -126,6 +135,7 @@ class KinematicsIntegratorNode(StreamNode):
         self.ended = False
         self.end_problem = False
         self.ending: tuple | None = None   # (problem, state): done, once all is published
+        self.tail = RestTail()             # the stream's end, for its at-rest attitude check
 
     # ------------------------------------------------------------------ input
     def _on_q0(self, msg) -> None:
@@ -260,6 +270,9 @@ class KinematicsIntegratorNode(StreamNode):
             if chunk is None:
                 continue
             n = len(chunk.kinematics.stamps_ns)
+            if len(chunk.conditioned.stamps_ns) == n:
+                self.tail.push(chunk.conditioned.stamps_ns, chunk.conditioned.gyro,
+                               chunk.conditioned.accel, chunk.kinematics.q_world_base)
             keep, self.is_input = self.is_input[:n], self.is_input[n:]
             self._publish(outputs.chunk_topics(chunk, outputs.INTEGRATOR), np.flatnonzero(keep))
 
@@ -309,9 +322,23 @@ class KinematicsIntegratorNode(StreamNode):
         elif self.core is not None and not self.failed:
             self._integrate(ImuSamples(np.empty(0, np.int64), np.empty((0, 3)),
                                        np.empty((0, 3))), np.empty(0, bool), final=True)
+            self._check_end_at_rest()
         problem = self.lost_input() or problem
         self.ending = (problem, state)
         self._end_when_sent()
+
+    def _check_end_at_rest(self) -> None:
+        """The end window's at-rest attitude check (core/rest.RestTail) when the stream
+        ends at rest: logged (WARN above rest_attitude_warn_deg) and on /diagnostics."""
+        from rollover_kinematics.io.diagnostics import rest_attitude_array_cdr
+        p = self.params
+        check = self.tail.check(int(self.origin_ns), p.gravity, p.rest_attitude_warn_deg,
+                                p.bias_window_s[1])
+        if check is None:
+            self.get_logger().info(END_NOT_CHECKED)
+            return
+        (self.get_logger().warning if check.warning else self.get_logger().info)(check.line())
+        self.diagnostics_pub.publish(rest_attitude_array_cdr(int(self.origin_ns), (check,)))
 
     def _end_when_sent(self) -> None:
         """End the stream once the outbox is empty (every result published); the

@@ -4,7 +4,8 @@ over 3 s on the realistic dolly, output latency <= 5 ms plus the filters' delay)
 On the simulated dolly rollover (10 kHz, 6 s, config/j2114_dolly.yaml), clean and with the
 realistic sensor errors (sim.noise, seed 0), it compares with the exact truth:
 - zero-phase (`reconstruct`, the offline phaseless filter),
-- causal as it was (`reconstruct(..., filter_mode='causal', alignment='none')`: gravity removed with an attitude
+- causal as it was (`reconstruct(..., filter_mode='causal', alignment='none')`: gravity
+  removed with an attitude
   tau_a - tau_g ahead of the acceleration),
 - causal aligned, outputs at the input stamps but describing earlier instants ('gravity'),
 - the same outputs restamped by the instant each describes (attitude t - tau_g, velocity

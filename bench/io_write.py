@@ -16,11 +16,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: E402
+from rosbags.rosbag2 import StoragePlugin, Writer
 
-from rollover_kinematics.io import cdr  # noqa: E402
-from rollover_kinematics.io.bag import read_imu  # noqa: E402
-from rollover_kinematics.io.mcap_writer import TopicArrays, write_rosbag2_mcap  # noqa: E402
+from rollover_kinematics.io import cdr
+from rollover_kinematics.io.bag import read_imu
+from rollover_kinematics.io.mcap_writer import TopicArrays, write_rosbag2_mcap
 
 
 def make_topics(n: int) -> tuple[list[TopicArrays], float]:

@@ -26,8 +26,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from rollover_kinematics.allocator import tune_allocator  # noqa: E402
-from rollover_kinematics.core.constants import DEFAULT_STAMP_BASE_NS
 from rollover_kinematics.commands.simulate import simulate_bag  # noqa: E402
+from rollover_kinematics.core.constants import DEFAULT_STAMP_BASE_NS  # noqa: E402
 from rollover_kinematics.core import quaternion as quat  # noqa: E402
 from rollover_kinematics.core.attitude import integrate_orientation  # noqa: E402
 from rollover_kinematics.core.params import ReconstructionParams  # noqa: E402
@@ -81,7 +81,7 @@ def main() -> int:
     n = sim.t.size
     stamps = DEFAULT_STAMP_BASE_NS + np.round(sim.t * 1e9).astype(np.int64)
     q0 = sim.q_world_base[0]
-    error = lambda q: float(np.degrees(quat.angle_between(q, sim.q_world_base)).max())  # noqa
+    error = lambda q: float(np.degrees(quat.angle_between(q, sim.q_world_base)).max())
     print(f'offline benchmark: simulated dolly rollover, {n} samples at 10 kHz, no noise')
     print(f"{'method':<44}{'time':>12}{'vs loop':>10}{'max att. err':>16}")
 
@@ -102,7 +102,8 @@ def main() -> int:
     ahrs_s, q_ahrs = best_of(lambda: ahrs_angular_rate(q0, 10_000.0, sim.gyro_body), 1)
     rows.append(('ahrs AngularRate (closed form, per sample)', ahrs_s, error(q_ahrs)))
     for name in ('rk4', 'exp'):
-        seconds, q = best_of(lambda name=name: integrate_orientation(q0, sim.t, sim.gyro_body, name),
+        seconds, q = best_of(lambda name=name: integrate_orientation(q0, sim.t, sim.gyro_body,
+                                                                     name),
                              10)
         rows.append((f'core attitude, {name}', seconds, error(q)))
     core_s, result = best_of(lambda: reconstruct(samples, params), 10)

@@ -1,4 +1,6 @@
 """Attitude integration: analytic rotations, a per-sample loop, scipy, streaming."""
+import itertools
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -81,7 +83,7 @@ def test_streaming_equals_offline(integrator):
     offline = attitude.integrate_orientation(q0, T[:10_000], omega, integrator)
     stream = attitude.AttitudeIntegrator(q0, integrator)
     edges = [0, 1, 2, 500, 501, 4000, 9999, 10_000]
-    pieces = [stream.push(T[a:b], omega[a:b]) for a, b in zip(edges[:-1], edges[1:])]
+    pieces = [stream.push(T[a:b], omega[a:b]) for a, b in itertools.pairwise(edges)]
     np.testing.assert_allclose(np.concatenate(pieces), offline, atol=1e-13)
 
 

@@ -137,7 +137,7 @@ def test_frequency_response_within_j211_corridor(cls, rate):
         assert np.all(gain_db[freq < 3250] >= lower[freq < 3250] - 1e-9)
     else:
         assert np.all(gain_db >= lower - 1e-9)
-    at = lambda f: np.interp(f, freq, gain_db)  # noqa: E731
+    at = lambda f: np.interp(f, freq, gain_db)
     if (cls, rate) == (60, 10_000):  # METHOD.md: -0.45 dB at FH, -3.0 dB at FN
         assert at(60) == pytest.approx(-0.45, abs=0.02)
         assert at(100) == pytest.approx(-3.0, abs=0.05)
@@ -176,7 +176,8 @@ def test_zero_phase_stream_with_too_short_lag_is_worse():
     x = np.cumsum(rng.normal(size=(5000, 1)), axis=0)
     offline = cfc.cfc_filter(x, 60, 10_000)
     stream = cfc.ZeroPhaseCfcStream(60, 10_000, 1, lag_samples=5)
-    out = np.concatenate([stream.push(x[i:i + 100]) for i in range(0, 5000, 100)] + [stream.finish()])
+    out = np.concatenate([stream.push(x[i:i + 100]) for i in range(0, 5000, 100)]
+                         + [stream.finish()])
     assert np.max(np.abs(out - offline)) > 1e-4 * np.max(np.abs(x))
 
 

@@ -82,7 +82,8 @@ def test_nan_samples_at_the_end_are_fatal(tmp_path, capsys):
     samples = quiet_samples()
     samples.accel[-5:, 1] = np.nan
     bag = write_imu_bag(tmp_path / 'nan', samples)
-    assert_clean_failure(capsys, *run(tmp_path, bag), 'non-finite values in accel_y', '/imu/data_raw')
+    assert_clean_failure(capsys, *run(tmp_path, bag), 'non-finite values in accel_y',
+                         '/imu/data_raw')
 
 
 def test_isolated_nan_is_bridged_and_reported(tmp_path, capsys):

@@ -44,7 +44,8 @@ def import_or_error(path, *records):
 @FUZZ
 @given(data=st.data())
 def test_mutated_iso_mme_channel_or_header(tmp_path_factory, small_sim, data):
-    directory = write_iso_mme(tmp_path_factory.mktemp('mme') / 'T1', 'T1', dolly_channels(small_sim))
+    directory = write_iso_mme(tmp_path_factory.mktemp('mme') / 'T1', 'T1',
+                              dolly_channels(small_sim))
     files = sorted(p for p in directory.rglob('*') if p.is_file())
     target = data.draw(st.sampled_from(files))
     target.write_bytes(mutate(data, target.read_bytes()))
@@ -69,7 +70,8 @@ def test_mutated_csv(tmp_path_factory, small_sim, data):
     assert isinstance(result, (ImportResult, ImportDataError))
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=60, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(blob=st.binary(max_size=3000))
 def test_random_bytes_as_csv_and_mme(tmp_path_factory, blob):
     folder = tmp_path_factory.mktemp('random')

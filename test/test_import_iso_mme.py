@@ -111,7 +111,7 @@ def test_encodings(sim, params, direct, tmp_path, encoding):
 
 
 def test_decode_text_rules():
-    assert decode_text('µ°'.encode('utf-8')) == ('µ°', 'utf-8')
+    assert decode_text('µ°'.encode()) == ('µ°', 'utf-8')
     assert decode_text('µ° …'.encode('cp1252')) == ('µ° …', 'cp1252')
     assert decode_text(b'\x81\xb0') == ('\x81°', 'iso-8859-1')   # 0x81 undefined in cp1252
     assert decode_text('\ufeffa'.encode('utf-8'))[0] == 'a'
@@ -160,7 +160,7 @@ def test_explicit_channel_mapping(sim, tmp_path):
     assert result.channels['accel_x'] == '10VEHCRS0000ACX0'
     with pytest.raises(ImportDataError, match='unknown role'):
         MmeOptions(['accel_q=10VEHCRS0000ACX0'])
-    with pytest.raises(ImportDataError, match='no channel .10VEHCXX0000ACX0.'):
+    with pytest.raises(ImportDataError, match="no channel '10VEHCXX0000ACX0'"):
         import_imu(source, MmeOptions({**dict(m.split('=') for m in mapping),
                                        'accel_x': '10VEHCXX0000ACX0'}))
 
@@ -231,7 +231,7 @@ def test_missing_files_are_errors(sim, tmp_path):
     with pytest.raises(ImportDataError, match=r'10VEHCCG0000AVY0 \(number 005\).*not found'):
         import_imu(source)
     (tmp_path / 'empty').mkdir()
-    with pytest.raises(ImportDataError, match='no .mme file'):
+    with pytest.raises(ImportDataError, match=r'no \.mme file'):
         import_imu(tmp_path / 'empty', ImportOptions(format='iso-mme'))
     with pytest.raises(ImportDataError, match='no such file'):
         import_imu(tmp_path / 'absent')
@@ -287,12 +287,12 @@ def _pyisomme_python():
     pyisomme 1.1.0 pins numpy ~= 1.26, so it usually lives in a venv of its own.
     """
     candidate = os.environ.get('ROLLOVER_PYISOMME_PYTHON')
-    if candidate and shutil.which(candidate) or candidate and os.path.exists(candidate):
+    if candidate and (shutil.which(candidate) or os.path.exists(candidate)):
         return candidate
     try:
         import pyisomme  # noqa: F401
         return sys.executable
-    except Exception:
+    except Exception:  # noqa: BLE001 - any failure to import it: not usable here, skip
         return None
 
 

@@ -23,7 +23,8 @@ def static_tilt_samples(roll_deg=23.0, seconds=3.0, gyro_bias=(0.01, -0.02, 0.00
 def test_dolly_tilt_reads_g_cos_23_on_the_vertical_axis():
     q0 = quat.from_rpy(np.radians(23.0), 0.0, 0.0)
     reading = quat.rotate_inverse(q0, np.array([0.0, 0.0, G]))
-    np.testing.assert_allclose(reading, [0.0, G * np.sin(np.radians(23)), G * np.cos(np.radians(23))],
+    np.testing.assert_allclose(reading,
+                               [0.0, G * np.sin(np.radians(23)), G * np.cos(np.radians(23))],
                                atol=1e-12)
 
 
@@ -70,7 +71,8 @@ def test_trapezoid_is_exact_for_linear_rates_and_streams():
     t = np.sort(np.random.default_rng(0).uniform(0, 2, 500))
     rate = np.stack([3 * t, -t + 1], axis=1)
     integral = navigation.trapezoid_integral(t, rate, np.array([1.0, 2.0]))
-    expected = np.stack([1 + 1.5 * (t ** 2 - t[0] ** 2), 2 + (t - t[0]) - 0.5 * (t ** 2 - t[0] ** 2)], 1)
+    expected = np.stack([1 + 1.5 * (t ** 2 - t[0] ** 2),
+                         2 + (t - t[0]) - 0.5 * (t ** 2 - t[0] ** 2)], 1)
     np.testing.assert_allclose(integral, expected, atol=1e-12)
     stream = navigation.TrapezoidIntegrator(np.array([1.0, 2.0]))
     pieces = [stream.push(t[a:b], rate[a:b]) for a, b in [(0, 1), (1, 100), (100, 500)]]

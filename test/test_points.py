@@ -23,11 +23,13 @@ def test_spin_up_about_z_gives_centripetal_and_tangential_acceleration():
     zeros = np.zeros((t.size, 3))
     point = point_kinematics(quat.to_rotation_matrix(q), zeros, zeros, zeros, gyro, alpha_base,
                              np.array([1.0, 0, 0]))
-    np.testing.assert_allclose(point.position_world[:, :2], np.stack([np.cos(angle), np.sin(angle)], 1),
+    np.testing.assert_allclose(point.position_world[:, :2],
+                               np.stack([np.cos(angle), np.sin(angle)], 1),
                                atol=1e-12)
     speed = alpha * t
     np.testing.assert_allclose(point.velocity_world[:, :2],
-                               np.stack([-speed * np.sin(angle), speed * np.cos(angle)], 1), atol=1e-12)
+                               np.stack([-speed * np.sin(angle), speed * np.cos(angle)], 1),
+                               atol=1e-12)
     # in body axes: radial -w^2 r, tangential alpha r
     np.testing.assert_allclose(point.accel_base[:, 0], -(alpha * t) ** 2, atol=1e-9)
     np.testing.assert_allclose(point.accel_base[:, 1], alpha, atol=1e-9)

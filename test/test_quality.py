@@ -88,7 +88,7 @@ def test_non_uniform_rate_is_an_error_small_jitter_is_not():
     assert inspect_and_repair(jittered, values).report.max_jitter < 0.07
     uneven = stamps.copy()
     uneven[1000:] += 40_000                                # one step 40 % long
-    with pytest.raises(QualityError, match='non-uniform sample rate: step of 140.000 us'):
+    with pytest.raises(QualityError, match=r'non-uniform sample rate: step of 140\.000 us'):
         inspect_and_repair(uneven, values)
 
 
@@ -178,7 +178,8 @@ def test_stream_repair_equals_offline_rules(sizes):
     np.testing.assert_allclose(out_values, offline.values, rtol=0, atol=1e-12)
     np.testing.assert_array_equal(out_input, offline.is_input)
     report = repair.report()
-    assert [g.bridged_samples for g in report.gaps] == [g.bridged_samples for g in offline.report.gaps]
+    assert ([g.bridged_samples for g in report.gaps]
+            == [g.bridged_samples for g in offline.report.gaps])
     np.testing.assert_allclose([g.start_s for g in report.gaps],
                                [g.start_s for g in offline.report.gaps])
     assert sorted((n.channel, n.count) for n in report.non_finite) == \

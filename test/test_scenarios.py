@@ -121,9 +121,9 @@ def test_registry_names_and_records():
     short = scenario('ditch', rate_hz=2000, duration_s=2.5)
     assert (short.rate_hz, short.duration_s) == (2000.0, 2.5)
     assert simulate_scenario(short).t.size == 5001
-    with pytest.raises(ParamError, match="unknown scenario 'curb'; choose one of .*curb_trip"):
+    with pytest.raises(ParamError, match=r"unknown scenario 'curb'; choose one of .*curb_trip"):
         scenario('curb')
-    with pytest.raises(ParamError, match='rate_hz must be positive and finite, got 0.0'):
+    with pytest.raises(ParamError, match=r'rate_hz must be positive and finite, got 0\.0'):
         scenario('ditch', rate_hz=0.0)
     with pytest.raises(ParamError, match='duration_s must be positive and finite, got -1'):
         scenario('ditch', duration_s=-1)

@@ -89,7 +89,7 @@ def test_demo_scenario_batch(tmp_path, capsys):
     assert (tmp_path / 'demo' / 'params.yaml').read_text() == scenario_parameters_yaml(
         scenario('soil_trip'))
     assert 'at-rest attitude check, bias window' in out and 'end window [2.700' in out
-    full = [line for line in out.splitlines() if 'full record' in line][0]
+    full = next(line for line in out.splitlines() if 'full record' in line)
     assert float(full.split()[3]) < 0.001 and float(full.split()[6]) < 0.005
 
 

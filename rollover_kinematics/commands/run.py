@@ -12,7 +12,8 @@ from rollover_kinematics.io.fsutil import check_output
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """The `run` subcommand."""
     parser = sub.add_parser('run', help='stream a bag through the ROS 2 node graph',
-                         description='The streaming graph on this machine, from a bag to a bag. Starts the nodes '
+                         description='The streaming graph on this machine, from a bag to a bag. '
+                         'Starts the nodes '
                          'on a private ROS_DOMAIN_ID, loopback only; exits 0 when the '
                          'output bag is complete, non-zero naming a node that died.')
     parser.add_argument('input', type=Path, help='rosbag2 directory or .mcap file')

@@ -5,7 +5,8 @@ sample k to k+1 is a 4x4 matrix; every term of the RK4 step is a product of righ
 multiplications by quaternions (Omega(w) q = q (x) (0, w)), so that matrix is itself a right
 multiplication, q_{k+1} = q_k (x) s_k, by a step quaternion s_k (not exactly unit for RK4).
 The step quaternions are built for all samples at once and composed by a recursive
-blocked prefix product (`prefix_products`), so no Python loop runs over samples. Each step uses its own time step h_k = t_{k+1} - t_k.
+blocked prefix product (`prefix_products`), so no Python loop runs over samples. Each step
+uses its own time step h_k = t_{k+1} - t_k.
 
 Integrators:
 - `rk4`: the paper's fourth-order Runge-Kutta (eq. 5), one step per sample pair, with
@@ -197,7 +198,7 @@ class AttitudeIntegrator:
         omega = np.asarray(omega_base, dtype=float).reshape(-1, 3)
         if t_s.size == 0:
             return np.empty((0, 4))
-        if self._last_t is None:
+        if self._last_t is None or self._last_omega is None:
             times, rates = t_s, omega
         else:
             times = np.concatenate([[self._last_t], t_s])

@@ -58,7 +58,8 @@ forward to its stamp from quantities known at t (causal, no latency added):
 
 with truncation residuals |dw/dt| tau_g^2 / 2 (attitude), |da/dt| tau_a^2 / 2 (velocity)
 and |da/dt| tau_a^3 / 6 (position): at the dolly's peaks (60 rad/s^2, 5600 m/s^3)
-1.5e-5 deg, 9.1 mm/s and 5 um. The acceleration and rate outputs (accel_world, accel_base, gyro_base) are not
+1.5e-5 deg, 9.1 mm/s and 5 um. The acceleration and rate outputs (accel_world, accel_base,
+gyro_base) are not
 predicted (that would need their derivatives, i.e. amplify their noise): they stay the
 filtered values, late by tau_a and tau_g. With a lever arm (imu_position_base) the rates
 and angular accelerations used to move the accelerations to the CG are delayed by Delta

@@ -197,6 +197,7 @@ class CausalCfcFilter:
         if self._x_hist is None:
             self._x_hist = _steady(data[0])
             self._y_hist = _steady(data[0])
+        assert self._y_hist is not None   # set with _x_hist
         y = biquad_run(self.section, data, self._x_hist, self._y_hist)
         self._x_hist = _history(self._x_hist, data)
         self._y_hist = _history(self._y_hist, y)
@@ -269,6 +270,7 @@ class ZeroPhaseCfcStream:
                 return head
             raise CfcError(f'{head.shape[0]} samples are too few for the CFC filter end '
                            f'padding ({self.n_pad} samples at each end, ISO 6487 Annex A)')
+        assert self._y_hist is not None   # set with _x_hist
         tail = _mirror_end(self._raw_tail, self.n_pad)
         forward_tail = biquad_run(self.section, tail, self._x_hist, self._y_hist)
         forward = np.concatenate([self._forward, forward_tail])
@@ -287,6 +289,7 @@ class ZeroPhaseCfcStream:
         self._forward_run(head)
 
     def _forward_run(self, data: np.ndarray) -> None:
+        assert self._x_hist is not None and self._y_hist is not None   # _start_forward set them
         y = biquad_run(self.section, data, self._x_hist, self._y_hist)
         self._x_hist = _history(self._x_hist, data)
         self._y_hist = _history(self._y_hist, y)

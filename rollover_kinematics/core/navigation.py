@@ -59,7 +59,7 @@ class TrapezoidIntegrator:
         rate = np.asarray(rate, dtype=float)
         if t_s.size == 0:
             return np.empty((0,) + self._value.shape)
-        if self._last_t is None:
+        if self._last_t is None or self._last_rate is None:
             out = trapezoid_integral(t_s, rate, self._value)
         else:
             times = np.concatenate([[self._last_t], t_s])

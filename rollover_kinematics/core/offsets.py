@@ -69,7 +69,8 @@ def window_mask(t_s: np.ndarray, window_s: tuple[float, float]) -> np.ndarray:
     """Samples with window[0] <= t - t[0] <= window[1] (seconds from the first sample)."""
     start, end = window_s
     if not end > start:
-        raise OffsetError(f'bias_window_s must be [start, end] with end > start, got {list(window_s)}')
+        raise OffsetError('bias_window_s must be [start, end] with end > start, '
+                          f'got {list(window_s)}')
     elapsed = np.asarray(t_s, dtype=float) - float(t_s[0])
     if start < 0 or end > elapsed[-1] + 1e-9:
         raise OffsetError(f'bias_window_s {list(window_s)} lies outside the data, which span '

@@ -47,7 +47,8 @@ class ReconstructionParams:
     def __post_init__(self) -> None:
         if self.initial_orientation_mode not in ORIENTATION_MODES:
             raise ParamError(f"initial_orientation_mode must be one of "
-                             f"{', '.join(ORIENTATION_MODES)}, got {self.initial_orientation_mode!r}")
+                             f"{', '.join(ORIENTATION_MODES)}, "
+                             f"got {self.initial_orientation_mode!r}")
         if self.integrator not in INTEGRATORS:
             raise ParamError(f"integrator must be one of {', '.join(INTEGRATORS)}, "
                              f'got {self.integrator!r}')

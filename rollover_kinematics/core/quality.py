@@ -47,7 +47,7 @@ class Saturation(NamedTuple):
 
 class NonFinite(NamedTuple):
     channel: str
-    count: int
+    count: int   # type: ignore[assignment]  # shadows tuple.count: readers use n.count
     first_s: float
 
 
@@ -118,7 +118,7 @@ def gap_steps(stamps_ns: np.ndarray, nominal_ns: float | None = None
     """(steps ns, nominal step ns = median unless given, bool mask of steps that are gaps)."""
     steps = np.diff(np.asarray(stamps_ns, dtype=np.int64))
     nominal = float(np.median(steps)) if nominal_ns is None else float(nominal_ns)
-    return steps, nominal, steps > GAP_FACTOR * nominal
+    return steps, nominal, np.greater(steps, GAP_FACTOR * nominal)
 
 
 def bridge_gaps(stamps_ns: np.ndarray, values: np.ndarray, max_gap_s: float,
@@ -147,7 +147,7 @@ def bridge_gaps(stamps_ns: np.ndarray, values: np.ndarray, max_gap_s: float,
                      values[i] + fraction[:, None] * (values[i + 1] - values[i])]
         pieces_in += [np.ones(i + 1 - last, bool), np.zeros(inserted, bool)]
         gaps.append(Gap(float(start_s), float(length_s), inserted))
-        last = i + 1
+        last = int(i) + 1
     pieces_t.append(stamps_ns[last:])
     pieces_v.append(values[last:])
     pieces_in.append(np.ones(stamps_ns.size - last, bool))
@@ -200,7 +200,8 @@ def inspect_and_repair(stamps_ns: np.ndarray, values: np.ndarray, max_gap_s: flo
     max_jitter = float(jitter.max()) if jitter.size else 0.0
     if max_jitter > JITTER_LIMIT:
         i = int(np.flatnonzero(~is_gap)[np.argmax(jitter)])
-        raise QualityError(f'{source}: non-uniform sample rate: step of {steps[i] * 1e-3:.3f} us at '
+        raise QualityError(f'{source}: non-uniform sample rate: '
+                           f'step of {steps[i] * 1e-3:.3f} us at '
                            f'{(stamps_ns[i] - origin) * 1e-9:.6f} s against a nominal '
                            f'{nominal * 1e-3:.3f} us (more than {JITTER_LIMIT:.0%} off); '
                            f'the CFC filter needs uniform sampling: re-import with '
@@ -255,7 +256,8 @@ class _ExtremeRuns:
 class StreamRepair:
     """The rules above for a stream, chunk by chunk (the conditioner node's first step).
 
-    The nominal step is the median of the first NOMINAL_STEPS steps; gaps up to `max_gap_s` are bridged as offline; runs of non-finite values
+    The nominal step is the median of the first NOMINAL_STEPS steps; gaps up to `max_gap_s`
+    are bridged as offline; runs of non-finite values
     are held back until the next finite sample and interpolated as offline. What offline
     is an error cannot stop a live stream: a duplicate or out-of-order sample is dropped, a
     gap too long or a non-finite run too long is passed on unbridged (dropped, for
@@ -277,7 +279,7 @@ class StreamRepair:
         self.samples_in = 0
         self.max_jitter = 0.0
         self.gaps: list[Gap] = []
-        self.non_finite: dict[str, list] = {}
+        self.non_finite: dict[str, tuple[int, float]] = {}
         self.problems: list[str] = []
         self._extremes = [(_ExtremeRuns(1.0), _ExtremeRuns(-1.0)) for _ in channel_names]
 
@@ -431,7 +433,7 @@ class StreamRepair:
             pieces_v.append(part.values[:-1])
             pieces_in.append(part.is_input[:-1])
             gaps.append(part.gaps[0]._replace(start_s=(stamps_ns[i] - self.origin_ns) * 1e-9))
-            last = i + 1
+            last = int(i) + 1
         pieces_t.append(stamps_ns[last:])
         pieces_v.append(values[last:])
         pieces_in.append(np.ones(stamps_ns.size - last, bool))

@@ -8,6 +8,7 @@ the conjugate of this (its eq. 1 has a minus sign): see `to_paper_euler_paramete
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 def multiply(p: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -100,7 +101,7 @@ def rotate_inverse(q_world_base: np.ndarray, v_world: np.ndarray) -> np.ndarray:
     return np.einsum('...ji,...j->...i', to_rotation_matrix(q_world_base), v_world)
 
 
-def from_rpy(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+def from_rpy(roll: ArrayLike, pitch: ArrayLike, yaw: ArrayLike) -> np.ndarray:
     """q_world_base of ZYX (REP-103) roll, pitch, yaw in rad: R = Rz(yaw) Ry(pitch) Rx(roll)."""
     cr, sr = np.cos(np.asarray(roll) / 2), np.sin(np.asarray(roll) / 2)
     cp, sp = np.cos(np.asarray(pitch) / 2), np.sin(np.asarray(pitch) / 2)

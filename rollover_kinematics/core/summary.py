@@ -43,12 +43,13 @@ class MotionSummary(NamedTuple):
 def motion_summary(kin: Kinematics) -> MotionSummary:
     t = stamps_to_seconds(kin.stamps_ns, kin.stamps_ns[0])
     roll = np.unwrap(kin.rpy[:, 0])
+    x, y, z = kin.position_world[-1]
     return MotionSummary(
         duration_s=float(t[-1]),
         peak_roll_rate_deg_s=float(np.degrees(np.max(np.abs(kin.gyro_base[:, 0])))),
         rolls=float(abs(roll[-1] - roll[0]) / (2 * np.pi)),
         max_displacement_m=float(np.max(np.linalg.norm(kin.position_world, axis=1))),
-        final_position_m=tuple(float(v) for v in kin.position_world[-1]))
+        final_position_m=(float(x), float(y), float(z)))
 
 
 def truth_errors(kin: Kinematics, truth: Truth,

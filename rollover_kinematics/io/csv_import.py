@@ -37,10 +37,11 @@ import gzip
 import io
 import re
 import zlib
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from decimal import Decimal, InvalidOperation
 from pathlib import Path
-from typing import Mapping, NamedTuple, Sequence, cast
+from typing import NamedTuple, cast
 
 import numpy as np
 
@@ -427,7 +428,7 @@ def _units(header_units: list[str | None], roles: Sequence[str], given: dict[str
                                               if role.startswith(kind)]
         if not columns:
             continue
-        found = {header_units[i] for i in columns if header_units[i]}
+        found = {unit for i in columns if (unit := header_units[i])}
         if not given[kind] and len(found) > 1:
             raise ImportDataError(f'{file} line 1: {kind} columns have different units '
                                   f"({', '.join(sorted(found))}); give --{kind}-unit")
@@ -454,7 +455,8 @@ def _parse_rows(table: _Table, index: list[int], decimal: str, time_ns_per_unit:
     chosen column as a number; a time that is a number but not an exact one is an error."""
     times: list[int] = []
     values: list[list[float]] = []
-    skipped, skipped_lines = 0, []
+    skipped = 0
+    skipped_lines: list[int] = []
     width = max(index) + 1
     for number, row in enumerate(table.body):
         if not row or not any(cell.strip() for cell in row):

@@ -53,12 +53,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from decimal import Decimal, InvalidOperation
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, NamedTuple, cast
+from typing import TYPE_CHECKING, Any, NamedTuple, cast
 
 import numpy as np
 
@@ -244,8 +244,8 @@ class ImportOptions:
         if self.axes not in AXES:
             raise ImportDataError(f"--axes must be one of {', '.join(AXES)}, got {self.axes!r}")
         t0 = self.t0
-        if not (t0 in ('auto', 'first') or isinstance(t0, (int, float))
-                and not isinstance(t0, bool)):
+        if not (t0 in ('auto', 'first') or (isinstance(t0, (int, float))
+                and not isinstance(t0, bool))):
             try:
                 t0 = float(t0)
             except (TypeError, ValueError):

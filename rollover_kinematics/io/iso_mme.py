@@ -33,7 +33,7 @@ import re
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -209,6 +209,7 @@ class _Source:
 
     def __init__(self, path: Path) -> None:
         self.path = path
+        self._zip: zipfile.ZipFile | None
         if zipfile.is_zipfile(path) if path.is_file() else False:
             self._zip = zipfile.ZipFile(path)
             self.names = [n for n in self._zip.namelist() if not n.endswith('/')]

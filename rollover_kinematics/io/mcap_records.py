@@ -250,7 +250,7 @@ def chunk_records(batches: list[MessageBatch], batch_of: np.ndarray, width: np.n
     rest = batch_of[n_rows * len(present) :]
     if rest.size:
         stop = {b: first[b] + int(counts[b]) for b in present}
-        flats = {b: memoryview(batches[b].records(first[b] + used[b], stop[b]).reshape(-1))
+        flats = {b: batches[b].records(first[b] + used[b], stop[b]).reshape(-1).data
                  for b in present if first[b] + used[b] < stop[b]}
         used = dict.fromkeys(present, 0)
         starts = np.flatnonzero(np.r_[True, rest[1:] != rest[:-1]])

@@ -10,9 +10,10 @@ world ENU (origin at the CG at the first sample, x along the initial heading).
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 

@@ -30,11 +30,12 @@ import dataclasses
 import math
 import re
 import sys
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
-from rollover_kinematics.errors import ParamError, add_context
 from rollover_kinematics.core.params import PARAM_NAMES, ReconstructionParams
+from rollover_kinematics.errors import ParamError, add_context
 
 # Keys read by the streaming nodes only (the batch command ignores them).
 NODE_PARAM_NAMES = frozenset({
@@ -157,8 +158,8 @@ _NO_VALUE = object()
 
 def _strtod(text: str) -> float | None:
     """C strtod of the whole text (None unless it takes all of it without ERANGE)."""
-    if _STRTOD_WORD.fullmatch(text):
-        sign, word = _STRTOD_WORD.fullmatch(text).group(1, 2)
+    if match := _STRTOD_WORD.fullmatch(text):
+        sign, word = match.group(1, 2)
         return float(sign + ('nan' if word.lower().startswith('nan') else 'inf'))
     if _STRTOD_DEC.fullmatch(text):
         value, mantissa = float(text), re.split('[eE]', text)[0]
@@ -359,8 +360,11 @@ def default_config_path(name: str = 'j2114_dolly.yaml') -> Path:
     candidates = [here.parent / 'config' / name, here.parents[1] / 'config' / name]
     try:  # installed with colcon / ament
         from ament_index_python.packages import get_package_share_directory
-        candidates.append(Path(get_package_share_directory('rollover_kinematics')) / 'config' / name)
-    except Exception:  # noqa: BLE001 - ament_index is optional
+        share = Path(get_package_share_directory('rollover_kinematics'))
+        candidates.append(share / 'config' / name)
+    except (ImportError, LookupError, ValueError, OSError):
+        # ament_index is optional; LookupError: the package is not in the index;
+        # OSError: AMENT_PREFIX_PATH unset (nothing sourced). Other errors are bugs.
         pass
     for candidate in candidates:
         if candidate.is_file():

@@ -17,13 +17,8 @@ PAPER_Q0 = (0.9799247, -0.1993679, 0.0, 0.0)   # paper's value, sign of q1 for R
 
 
 @pytest.fixture(scope='module')
-def bags(tmp_path_factory):
-    root = tmp_path_factory.mktemp('export')
-    sim, rec = root / 'sim', root / 'rec'
-    simulate_bag(sim, 10000.0, 1.0, 'none', 0)
-    reconstruct_bag(sim, rec, default_config_path('j2114_dolly.yaml'), '/imu/data_raw',
-                        quiet=True)
-    return sim, rec
+def bags(sim_bag, rec_bag):
+    return sim_bag, rec_bag      # conftest: 1 s at 10 kHz, reconstructed with j2114_dolly
 
 
 def _export(tmp_path, rec, name, *args):
@@ -196,15 +191,12 @@ def test_export_errors(bags, tmp_path, capsys):
     assert [p.name for p in tmp_path.iterdir()] == ['x.csv']   # no partial files left
 
 
-def test_a_cut_recording_is_exported_at_the_stamps_all_topics_have(tmp_path, capsys):
+def test_a_cut_recording_is_exported_at_the_stamps_all_topics_have(bags, tmp_path, capsys):
     """A recorder killed mid-run leaves topics of different lengths (each its last chunk)."""
     from rollover_kinematics.io.bag import list_topics, read_topic_raw
     from rollover_kinematics.io.cdr import CdrBlock
     from rollover_kinematics.io.mcap_writer import TopicArrays, write_rosbag2_mcap
-    sim, rec = tmp_path / 'sim', tmp_path / 'rec'
-    simulate_bag(sim, 10000.0, 1.0, 'none', 0)
-    reconstruct_bag(sim, rec, default_config_path('j2114_dolly.yaml'), '/imu/data_raw',
-                        quiet=True)
+    _, rec = bags
     cut = {'/rollover/odometry': 9000, '/rollover/accel': 7000, '/rollover/accel_body': 8000,
            '/rollover/euler': 10001}
     topics = []

@@ -20,8 +20,6 @@ import numpy as np
 import pytest
 from ruamel.yaml import YAML
 
-from rollover_kinematics.commands.reconstruct import reconstruct_bag
-from rollover_kinematics.commands.simulate import simulate_bag
 from rollover_kinematics.core.params import ReconstructionParams
 from rollover_kinematics.errors import CdrError
 from rollover_kinematics.io import cdr, outputs, visual
@@ -152,6 +150,7 @@ def test_vehicle_model_reads_like_the_filmstrip():
         assert marker.color.a == 1.0
 
 
+@pytest.mark.ros
 def test_vehicle_markers_round_trip_through_rclpy():
     serialization = pytest.importorskip('rclpy.serialization')
     msg = pytest.importorskip('visualization_msgs.msg',
@@ -195,22 +194,19 @@ def with_visual_topics(bag: Path, out: Path) -> Path:
 
 @pytest.fixture(scope='module')
 def work(tmp_path_factory):
-    base = tmp_path_factory.mktemp('foxglove_bags')
-    simulate_bag(base / 'sim', 10000.0, 1.0, 'none', 0)
-    return base
+    return tmp_path_factory.mktemp('foxglove_bags')
 
 
 @pytest.fixture(scope='module')
-def batch_bag(work):
-    reconstruct_bag(work / 'sim', work / 'batch', PARAMS, '/imu/data_raw', quiet=True)
-    return work / 'batch'
+def batch_bag(rec_bag):
+    return rec_bag                   # conftest: sim_bag reconstructed with PARAMS
 
 
 @pytest.fixture(scope='module')
-def run_bag(work):
+def run_bag(work, sim_bag):
     pytest.importorskip('rclpy')
     from rollover_kinematics.graph.runner import run_graph
-    return run_graph(work / 'sim', work / 'run', PARAMS, 0.0, None, 0.0, 'composed',
+    return run_graph(sim_bag, work / 'run', PARAMS, 0.0, None, 0.0, 'composed',
                      timeout_s=300, echo=False)
 
 

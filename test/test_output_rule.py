@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 from rollover_kinematics.commands.main import main
-from rollover_kinematics.commands.reconstruct import reconstruct_bag
 from rollover_kinematics.commands.simulate import simulate_bag
 from rollover_kinematics.core.pipeline import ImuSamples
 from rollover_kinematics.errors import OutputError
@@ -145,12 +144,8 @@ def test_publish_dir_puts_the_old_output_back_when_the_new_cannot_go_in(tmp_path
 
 # --------------------------------------------------------------------------- the commands
 @pytest.fixture(scope='module')
-def bags(tmp_path_factory):
-    root = tmp_path_factory.mktemp('rule')
-    sim, rec = root / 'sim', root / 'rec'
-    simulate_bag(sim, 10000.0, 1.0, 'none', 0)
-    reconstruct_bag(sim, rec, PARAMS, '/imu/data_raw', quiet=True)
-    return sim, rec
+def bags(sim_bag, rec_bag):
+    return sim_bag, rec_bag          # conftest: 1 s at 10 kHz, reconstructed with PARAMS
 
 
 def _one_line(capsys, command: str, *fragments: str) -> None:
@@ -288,6 +283,8 @@ class _FakeGraph:
         pass
 
 
+@pytest.mark.ros
+@pytest.mark.slow
 def test_two_runs_to_one_output(bags, tmp_path, capsys, monkeypatch):
     """Issue 9: the second `run` to the same -o used to replace the first silently."""
     from rollover_kinematics.graph import runner

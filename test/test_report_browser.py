@@ -20,8 +20,6 @@ from pathlib import Path
 
 import pytest
 
-from rollover_kinematics.commands.reconstruct import reconstruct_bag
-from rollover_kinematics.commands.simulate import simulate_bag
 
 pytestmark = pytest.mark.slow
 
@@ -51,13 +49,11 @@ class _Quiet(SimpleHTTPRequestHandler):
 
 
 @pytest.fixture(scope='module')
-def served(tmp_path_factory):
+def served(tmp_path_factory, sim_bag, rec_bag):
     """(report directory, its URL) of a report on a 1 s simulated rollover."""
     from rollover_kinematics.report import write_report
     base = tmp_path_factory.mktemp('report_browser')
-    simulate_bag(base / 'sim', 10000.0, 1.0, 'none', 0)
-    reconstruct_bag(base / 'sim', base / 'out', PARAMS, '/imu/data_raw', quiet=True)
-    index = Path(write_report(base / 'out', base / 'report', truth_bag=base / 'sim'))
+    index = Path(write_report(rec_bag, base / 'report', truth_bag=sim_bag))
     handler = functools.partial(_Quiet, directory=str(index.parent))
     server = ThreadingHTTPServer(('127.0.0.1', 0), handler)
     thread = threading.Thread(target=server.serve_forever, daemon=True)

@@ -20,8 +20,9 @@ pytest.importorskip('rclpy')
 
 from test_stream_faults import PARAMS, REPO, _check_bag
 
-from rollover_kinematics.commands.simulate import simulate_bag
 from rollover_kinematics.graph.runner import Graph, RunError, child_env, graph_commands
+
+pytestmark = pytest.mark.ros       # ROS 2 nodes on DDS (or rclpy itself)
 
 TEMPLATE = REPO / 'config' / 'fastdds_veth_unicast.xml'
 RUNS = 3
@@ -75,10 +76,8 @@ def link(tmp_path_factory, request):
 
 
 @pytest.fixture(scope='module')
-def sim(tmp_path_factory):
-    bag = tmp_path_factory.mktemp('netns_sim') / 'sim'
-    simulate_bag(bag, 10000.0, 1.0, 'none', 0)
-    return bag
+def sim(sim_bag):
+    return sim_bag                   # conftest: 1 s at 10 kHz
 
 
 def _split_graph(link, sim: Path, out: Path) -> Graph:

@@ -28,6 +28,8 @@ from rollover_kinematics.commands.simulate import simulate_bag
 from rollover_kinematics.io import cdr
 from rollover_kinematics.io.bag import list_topics, read_topic_raw
 
+pytestmark = pytest.mark.ros       # ROS 2 nodes on DDS (or rclpy itself)
+
 REPO = Path(__file__).resolve().parents[1]
 PARAMS = REPO / 'config' / 'j2114_dolly.yaml'
 TIMEOUT_S = 120
@@ -194,10 +196,9 @@ def bag_stamps(bag: Path, topic: str = '/imu/data_raw') -> np.ndarray:
 
 
 @pytest.fixture(scope='module')
-def bags(tmp_path_factory):
+def bags(tmp_path_factory, sim_bag):
     base = tmp_path_factory.mktemp('player')
-    short = base / 'short'
-    simulate_bag(short, RATE_HZ, 1.0, 'none', 0)
+    short = sim_bag                  # conftest: 1 s at RATE_HZ (10 kHz)
     small = base / 'small'
     simulate_bag(small, 1000.0, 0.5, 'none', 0, validation_position=(0.5, 0.2, 0.1))
     return base, short, small

@@ -20,7 +20,6 @@ pytest.importorskip('rclpy')
 
 from test_recording import OFFERED, metadata, offered_qos
 
-from rollover_kinematics.commands.simulate import simulate_bag
 from rollover_kinematics.errors import RunError
 from rollover_kinematics.graph.runner import (
     Graph,
@@ -31,6 +30,8 @@ from rollover_kinematics.graph.runner import (
 from rollover_kinematics.io import cdr, outputs
 from rollover_kinematics.io.bag import list_topics, read_topic_raw
 
+pytestmark = pytest.mark.ros       # ROS 2 nodes on DDS (or rclpy itself)
+
 REPO = Path(__file__).resolve().parents[1]
 PARAMS = REPO / 'config' / 'j2114_dolly.yaml'
 TIMEOUT_S = 240
@@ -39,10 +40,8 @@ FULL_RATE = ['/rollover/imu_filtered', '/rollover/odometry', '/rollover/accel',
 
 
 @pytest.fixture(scope='module')
-def sim(tmp_path_factory):
-    bag = tmp_path_factory.mktemp('recording') / 'sim'
-    simulate_bag(bag, 10000.0, 1.0, 'none', 0)
-    return bag
+def sim(sim_bag):
+    return sim_bag                   # conftest: 1 s at 10 kHz
 
 
 @pytest.mark.parametrize('layout', ['composed', 'separate'])

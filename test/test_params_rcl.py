@@ -25,6 +25,8 @@ from rollover_kinematics.io.params import ParamError, load_params, read_param_fi
 
 pytest.importorskip('rclpy', reason='rclpy (ROS 2 Jazzy) is not installed')
 
+pytestmark = pytest.mark.ros       # ROS 2 nodes on DDS (or rclpy itself)
+
 P = b'/**:\n  ros__parameters:\n'
 K = b'kinematics_integrator:\n  ros__parameters:\n'
 SHIPPED = 'config/j2114_dolly.yaml'

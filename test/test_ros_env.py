@@ -235,6 +235,7 @@ def _socket_inodes(pid: int) -> set[str]:
     return inodes
 
 
+@pytest.mark.ros
 @pytest.mark.skipif(not Path('/proc/net/udp').exists(), reason='needs Linux /proc')
 def test_pub_sub_flow_over_loopback_only(tmp_path):
     pytest.importorskip('rclpy', reason='rclpy (ROS 2 Jazzy) is not installed')

@@ -23,6 +23,8 @@ from rollover_kinematics.io.bag import read_imu
 from rollover_kinematics.io.params import load_params
 
 
+pytestmark = pytest.mark.ros       # ROS 2 nodes on DDS (or rclpy itself)
+
 @pytest.fixture(scope='module')
 def sim_bag(tmp_path_factory):
     base = tmp_path_factory.mktemp('causal')

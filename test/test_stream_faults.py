@@ -32,6 +32,8 @@ from rollover_kinematics.graph.runner import (
 from rollover_kinematics.io import cdr
 from rollover_kinematics.io.bag import list_topics, read_topic_raw
 
+pytestmark = pytest.mark.ros       # ROS 2 nodes on DDS (or rclpy itself)
+
 REPO = Path(__file__).resolve().parents[1]
 PARAMS = REPO / 'config' / 'j2114_dolly.yaml'
 TIMEOUT_S = 180

@@ -18,6 +18,8 @@ from rollover_kinematics.sim import DollyScenario, simulate_dolly
 
 pytest.importorskip('rclpy')
 
+pytestmark = pytest.mark.ros       # ROS 2 nodes on DDS (or rclpy itself)
+
 PARAMS = """/**:
   ros__parameters:
     initial_orientation_rpy_deg: [23.0, 0.0, 0.0]

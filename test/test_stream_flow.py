@@ -38,6 +38,8 @@ from test_stream_faults import (
 from rollover_kinematics.commands.simulate import simulate_bag
 from rollover_kinematics.graph.runner import _p, child_env
 
+pytestmark = pytest.mark.ros       # ROS 2 nodes on DDS (or rclpy itself)
+
 SAMPLES = 30001
 
 

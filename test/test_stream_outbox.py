@@ -54,6 +54,7 @@ def ros_context():
         os.environ.update(saved)
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize('private_api', [True, False])
 def test_polled_subscription_takes_what_waits_and_no_executor_sees_it(ros_context,
                                                                       monkeypatch,
@@ -99,6 +100,7 @@ def _node(argv: list[str]) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize('module', ['bag_player', 'imu_conditioner', 'kinematics_integrator'])
 def test_max_in_flight_must_be_below_the_history_depth(module):
     pytest.importorskip('rclpy')
@@ -109,6 +111,7 @@ def test_max_in_flight_must_be_below_the_history_depth(module):
     assert "'max_in_flight' must be below the data topics' history depth 4000" in last, last
 
 
+@pytest.mark.ros
 def test_small_windows_and_large_batches_stream_without_loss(tmp_path):
     """Batches far larger than what may be in flight: every node publishes them in
     slices over several ticks, ends its stream once all is out; nothing lost, nothing

@@ -23,6 +23,8 @@ from rollover_kinematics.io import outputs
 from rollover_kinematics.io.mcap_writer import write_rosbag2_mcap
 from rollover_kinematics.sim import DollyScenario, simulate_dolly
 
+pytestmark = pytest.mark.ros       # ROS 2 nodes on DDS (or rclpy itself)
+
 REPO = Path(__file__).resolve().parents[1]
 PARAMS = """/**:
   ros__parameters:

@@ -35,6 +35,8 @@ from rollover_kinematics.commands.simulate import simulate_bag
 from rollover_kinematics.io.bag import list_topics
 
 
+pytestmark = pytest.mark.ros       # ROS 2 nodes on DDS (or rclpy itself)
+
 @pytest.fixture(scope='module')
 def sim(tmp_path_factory):
     bag = tmp_path_factory.mktemp('signals') / 'sim'

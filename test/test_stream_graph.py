@@ -6,9 +6,11 @@ Fast DDS profile. No fixed sleeps: every wait is on a condition with a timeout.
 """
 from __future__ import annotations
 
+import ast
 import json
 import os
 import py_compile
+import re
 import signal
 import subprocess
 import sys
@@ -20,12 +22,12 @@ import pytest
 
 pytest.importorskip('rclpy')
 
-from rollover_kinematics.commands.reconstruct import reconstruct_bag
-from rollover_kinematics.commands.simulate import simulate_bag
 from rollover_kinematics.io import cdr
 from rollover_kinematics.io.bag import list_topics, read_topic_raw
 from rollover_kinematics.io.params import load_params
 from rollover_kinematics.io.provenance import params_of, read_provenance
+
+pytestmark = pytest.mark.ros       # ROS 2 nodes on DDS (or rclpy itself)
 
 REPO = Path(__file__).resolve().parents[1]
 PARAMS = REPO / 'config' / 'j2114_dolly.yaml'
@@ -47,13 +49,9 @@ def _run(*args: str, timeout: float = RUN_TIMEOUT_S) -> subprocess.CompletedProc
 
 
 @pytest.fixture(scope='module')
-def bags(tmp_path_factory):
-    base = tmp_path_factory.mktemp('stream')
-    sim = base / 'sim'
-    simulate_bag(sim, 10000.0, 1.0, 'none', 0)
-    ref = base / 'ref'
-    reconstruct_bag(sim, ref, PARAMS, '/imu/data_raw', quiet=True)
-    return base, sim, ref
+def bags(tmp_path_factory, sim_bag, rec_bag):
+    """(this module's output folder, conftest's 1 s sim and its reconstruction)."""
+    return tmp_path_factory.mktemp('stream'), sim_bag, rec_bag
 
 
 def _odometry(bag: Path) -> cdr.OdometryArrays:
@@ -250,6 +248,81 @@ def test_raw_publish_fn_uses_publish_raw_or_else_the_public_publish():
     assert raw_publish_fn(public) == public.publish
 
 
-def test_launch_file_compiles(tmp_path):
-    py_compile.compile(str(REPO / 'launch' / 'rollover.launch.py'),
-                       cfile=str(tmp_path / 'launch.pyc'), doraise=True)
+LAUNCH_FILE = REPO / 'launch' / 'rollover.launch.py'
+
+
+def _console_scripts() -> set[str]:
+    """The console_scripts names of setup.py (its entries are f'NAME = {PACKAGE}.x:main')."""
+    return set(re.findall(r"'([\w-]+) = \{PACKAGE\}\.[\w.]+:main'",
+                          (REPO / 'setup.py').read_text()))
+
+
+def test_launch_file_compiles_and_names_installed_executables(tmp_path):
+    """Without ROS: the file compiles and every Node(executable=...) is a console script
+    of setup.py under package=PACKAGE (the rest needs `launch`: the test below)."""
+    py_compile.compile(str(LAUNCH_FILE), cfile=str(tmp_path / 'launch.pyc'), doraise=True)
+    tree = ast.parse(LAUNCH_FILE.read_text())
+    calls = [node for node in ast.walk(tree) if isinstance(node, ast.Call)
+             and getattr(node.func, 'id', None) == 'Node']
+    named = {kw.arg: kw.value for call in calls for kw in call.keywords}
+    assert calls and 'executable' in named and 'package' in named
+    executables = {kw.value.value for call in calls for kw in call.keywords
+                   if kw.arg == 'executable' and isinstance(kw.value, ast.Constant)}
+    assert len(executables) == len(calls), 'an executable= that is not a literal'
+    scripts = _console_scripts()
+    assert 'imu_pipeline' in scripts and 'bag_player' in scripts, scripts
+    assert executables <= scripts, executables - scripts
+    assert executables == {'bag_player', 'imu_conditioner', 'kinematics_integrator',
+                           'imu_pipeline', 'bag_recorder'}
+
+
+def _ros_launch():
+    """ROS 2's `launch` and `launch_ros`, or a skip naming what is not checked. A bare
+    `import launch` is not enough: run from the repository, its launch/ folder imports as
+    an (empty) namespace package of that name."""
+    try:
+        import launch
+        import launch.actions
+        import launch_ros.actions
+        launch.LaunchDescription   # noqa: B018 - the real package, not the launch/ folder
+    except (ImportError, AttributeError):
+        pytest.skip("ROS 2 'launch'/'launch_ros' are not importable (no Jazzy wheels on "
+                    'PyPI; source /opt/ros/jazzy/setup.bash): NOT checked: that the names '
+                    'rollover.launch.py imports exist in them, that '
+                    'generate_launch_description() builds, that its declared arguments and '
+                    'defaults are DEFAULTS, and which Node actions _nodes() '
+                    'makes for each layout, use_player and record')
+    return launch, launch_ros
+
+
+def test_launch_description_loads_where_launch_is_importable():
+    import importlib.util
+    launch, launch_ros = _ros_launch()
+    spec = importlib.util.spec_from_file_location('rollover_launch', LAUNCH_FILE)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    description = module.generate_launch_description()
+    assert isinstance(description, launch.LaunchDescription)
+    declared = [e for e in description.entities
+                if isinstance(e, launch.actions.DeclareLaunchArgument)]
+    assert [a.name for a in declared] == list(module.DEFAULTS)
+    context = launch.LaunchContext()
+    for argument in declared:
+        default = launch.utilities.perform_substitutions(context, argument.default_value)
+        assert default == module.DEFAULTS[argument.name], argument.name
+    opaque = [e for e in description.entities if isinstance(e, launch.actions.OpaqueFunction)]
+    assert len(opaque) == 1
+
+    def executables(**arguments: str) -> list[str]:
+        context = launch.LaunchContext()
+        context.launch_configurations.update({**module.DEFAULTS, **arguments})
+        nodes = [a for a in opaque[0].execute(context) or []
+                 if isinstance(a, launch_ros.actions.Node)]
+        return [launch.utilities.perform_substitutions(context, n.node_executable)
+                if not isinstance(n.node_executable, str) else n.node_executable
+                for n in nodes]
+
+    assert executables(layout='composed') == ['bag_player', 'imu_pipeline', 'bag_recorder']
+    assert executables(layout='separate') == ['bag_player', 'imu_conditioner',
+                                              'kinematics_integrator', 'bag_recorder']
+    assert executables(use_player='false', record='false') == ['imu_pipeline']

@@ -19,13 +19,8 @@ PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
 
 
 @pytest.fixture(scope='module')
-def bags(tmp_path_factory):
-    root = tmp_path_factory.mktemp('report')
-    sim, rec = root / 'sim', root / 'rec'
-    simulate_bag(sim, 10000.0, 1.5, 'none', 0)
-    reconstruct_bag(sim, rec, default_config_path('j2114_dolly.yaml'), '/imu/data_raw',
-                        quiet=True)
-    return sim, rec
+def bags(sim_bag, rec_bag):
+    return sim_bag, rec_bag          # conftest: 1 s at 10 kHz, reconstructed with j2114_dolly
 
 
 def _check_png(path):
@@ -39,6 +34,7 @@ def _check_png(path):
     return img
 
 
+@pytest.mark.slow
 def test_report_with_truth(bags, tmp_path):
     from rollover_kinematics.core.pipeline import Kinematics
     from rollover_kinematics.core.summary import motion_summary
@@ -70,6 +66,7 @@ def test_report_with_truth(bags, tmp_path):
     assert not list(tmp_path.glob('.report.*'))               # no temporary directory left
 
 
+@pytest.mark.slow
 def test_report_without_truth_and_overwrite(bags, tmp_path, capsys):
     sim, rec = bags
     out = tmp_path / 'r'
@@ -97,6 +94,7 @@ def test_report_without_truth_and_overwrite(bags, tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ['other', 'r']
 
 
+@pytest.mark.slow
 def test_report_plots_the_validation_accelerometer(tmp_path):
     """The paper's validation: with a second accelerometer the report adds its figure."""
     sim, rec = tmp_path / 'sim', tmp_path / 'rec'

@@ -25,6 +25,7 @@ from rollover_kinematics.io.params import load_params
 
 pytestmark = pytest.mark.ros       # ROS 2 nodes on DDS (or rclpy itself)
 
+
 @pytest.fixture(scope='module')
 def sim_bag(tmp_path_factory):
     base = tmp_path_factory.mktemp('causal')

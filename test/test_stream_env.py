@@ -92,13 +92,11 @@ def test_the_launch_files_defaults_are_the_commands():
 
 @pytest.mark.ros
 @pytest.mark.slow
-def test_a_node_started_by_hand_joins_a_run_graph(tmp_path):
+def test_a_node_started_by_hand_joins_a_run_graph(tmp_path, sim_bag_3s):
     """`run --domain-id N` prints N; a subscriber started with `env --domain-id N` gets
     the run's odometry."""
     pytest.importorskip('rclpy')
-    from rollover_kinematics.commands.simulate import simulate_bag
-    bag = tmp_path / 'sim'
-    simulate_bag(bag, 10000.0, 3.0, 'none', 0)
+    bag = sim_bag_3s
     domain = ros_env.private_domain_id()
     listener = tmp_path / 'listen.py'
     listener.write_text(LISTENER)

@@ -20,7 +20,6 @@ import pytest
 
 pytest.importorskip('rclpy')
 
-from rollover_kinematics.commands.simulate import simulate_bag
 from rollover_kinematics.graph.runner import (
     Graph,
     RunError,
@@ -135,11 +134,8 @@ def dead_segments(names: set[str]) -> list[str]:
 
 
 @pytest.fixture(scope='module')
-def sim(tmp_path_factory):
-    base = tmp_path_factory.mktemp('faults')
-    bag = base / 'sim'
-    simulate_bag(bag, 10000.0, 3.0, 'none', 0)
-    return bag
+def sim(sim_bag_3s):
+    return sim_bag_3s                # conftest: 3 s at 10 kHz
 
 
 def _graph(bag: Path, out: Path, layout: str = 'composed', rate: float = 1.0) -> Graph:
@@ -209,6 +205,7 @@ def test_recorder_closes_a_complete_bag_on_signal_mid_run(sim, tmp_path, sig, la
 
 
 # --------------------------------------------------------------------------- kill -9
+@pytest.mark.slow
 @pytest.mark.parametrize('layout,recorder', RECORDERS)
 def test_recorder_kill9_leaves_a_recoverable_partial(sim, tmp_path, layout, recorder):
     out = tmp_path / 'out'
@@ -277,6 +274,7 @@ def test_recover_errors(sim, tmp_path):
     assert proc.stderr.count('\n') == 1      # one line, no traceback
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('layout,victim', [('composed', 'imu_pipeline'),
                                            ('separate', 'kinematics_integrator')])
 def test_run_names_a_node_killed_mid_run(sim, tmp_path, layout, victim):

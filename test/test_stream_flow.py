@@ -35,7 +35,6 @@ from test_stream_faults import (
     wait_for,
 )
 
-from rollover_kinematics.commands.simulate import simulate_bag
 from rollover_kinematics.graph.runner import _p, child_env
 
 pytestmark = pytest.mark.ros       # ROS 2 nodes on DDS (or rclpy itself)
@@ -44,10 +43,8 @@ SAMPLES = 30001
 
 
 @pytest.fixture(scope='module')
-def sim(tmp_path_factory):
-    bag = tmp_path_factory.mktemp('flow') / 'sim'
-    simulate_bag(bag, 10000.0, 3.0, 'none', 0)
-    return bag
+def sim(sim_bag_3s):
+    return sim_bag_3s                # conftest: 3 s at 10 kHz
 
 
 @pytest.mark.ros

@@ -31,17 +31,15 @@ from test_stream_faults import (
     wait_for,
 )
 
-from rollover_kinematics.commands.simulate import simulate_bag
 from rollover_kinematics.io.bag import list_topics
 
 
 pytestmark = pytest.mark.ros       # ROS 2 nodes on DDS (or rclpy itself)
 
+
 @pytest.fixture(scope='module')
-def sim(tmp_path_factory):
-    bag = tmp_path_factory.mktemp('signals') / 'sim'
-    simulate_bag(bag, 10000.0, 3.0, 'none', 0)
-    return bag
+def sim(sim_bag_3s):
+    return sim_bag_3s                # conftest: 3 s at 10 kHz
 
 
 def _start_run(sim: Path, out: Path, *extra: str) -> subprocess.Popen:

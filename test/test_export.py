@@ -158,6 +158,7 @@ def test_madymo_include_parses_with_right_tables(bags, tmp_path):
     np.testing.assert_allclose(eps[0], PAPER_Q0, atol=1e-7)
 
 
+@pytest.mark.slow
 def test_madymo_without_decimation_has_every_row(bags, tmp_path):
     _, rec = bags
     out = _export(tmp_path, rec, 'all.xml', '--format', 'madymo')

@@ -269,6 +269,7 @@ def test_gzip_csv_reads_as_its_text(record, tmp_path):
 IMPACK = SHARED / 'data' / 'real' / 'impack_4mps_sphere_2'
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not IMPACK.is_dir(), reason=f'{IMPACK} not present')
 def test_real_endaq_record_imports(tmp_path, capsys):
     """The enDAQ S4 water-entry record: the 100 g accelerometer (20 kHz, 30/62 us steps) and

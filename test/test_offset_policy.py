@@ -92,6 +92,7 @@ def _warnings(err: str) -> list[str]:
             if line.startswith('rollover-kinematics reconstruct: warning: ')]
 
 
+@pytest.mark.slow
 def test_j211_data_imported_with_axes_rep103_warn(j211_csv, tmp_path, capsys):
     """The lab's J211 record imported with --axes rep103: 1.84 g of 'offset' on z."""
     imu, out = tmp_path / 'imu', tmp_path / 'out'

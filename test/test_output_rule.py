@@ -247,6 +247,7 @@ def test_two_exports_to_one_output(bags, tmp_path, capsys):
     assert out.read_bytes() == first
 
 
+@pytest.mark.slow
 def test_report_race(bags, tmp_path, capsys, monkeypatch):
     pytest.importorskip('matplotlib')
     _, rec = bags

@@ -167,6 +167,7 @@ def test_end_condition_none_reports_none_and_a_record_that_does_not_end_at_rest(
     assert end.level == 'OK' and 'not checked' in end.message
 
 
+@pytest.mark.slow
 def test_report_summary_shows_the_end_condition_and_at_rest_checks(tmp_path):
     pytest.importorskip('matplotlib')
     from rollover_kinematics.report import write_report

@@ -55,8 +55,11 @@ chromium:
 demo: venv
 	@$(BIN)/python -m rollover_kinematics demo --out out/demo
 
+# Two pytest-xdist workers, each test module on one worker (its module fixtures made once);
+# `pytest -m "not ros"` runs the tests that need no ROS 2, `-m "not slow"` the quick ones.
+PYTEST_ARGS ?= -n 2 --dist loadscope
 test: venv $(ISOMME_STAMP) $(JS_STAMP) chromium
-	@ROLLOVER_PYISOMME_PYTHON=$(CURDIR)/$(ISOMME_VENV)/bin/python $(BIN)/python -m pytest -q test
+	@ROLLOVER_PYISOMME_PYTHON=$(CURDIR)/$(ISOMME_VENV)/bin/python $(BIN)/python -m pytest -q $(PYTEST_ARGS) test
 
 bench: venv
 	@$(BIN)/python bench/offline.py

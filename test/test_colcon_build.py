@@ -149,6 +149,7 @@ def test_colcon_build_installs_declared_console_scripts(colcon_install):
         assert os.access(exe, os.X_OK), f'{exe} not executable'
 
 
+@pytest.mark.ros     # the node scripts import rclpy
 def test_installed_console_scripts_start_with_help(colcon_install):
     declared = console_scripts_from_setup_py(REPO / 'setup.py')
     setup_bash = colcon_install['install'] / 'setup.bash'

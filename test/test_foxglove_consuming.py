@@ -11,6 +11,8 @@ import re
 import sys
 from pathlib import Path
 
+import pytest
+
 from rollover_kinematics.io import outputs
 
 DOC = Path(__file__).resolve().parents[1] / 'docs' / 'consuming.md'
@@ -46,8 +48,8 @@ def test_the_doc_lists_every_output_topic_as_the_table_says():
         assert f"`{row.name.replace('{point}', '<point>')}`" in text
 
 
+@pytest.mark.ros     # imports the nodes (rclpy)
 def test_the_doc_quotes_the_protocol_as_the_nodes_implement_it():
-    import pytest
     pytest.importorskip('rclpy')
     from rollover_kinematics.nodes import qos, stream_node
     text = DOC.read_text()

@@ -71,6 +71,7 @@ def _launch_defaults() -> dict[str, str]:
     raise AssertionError('no DEFAULTS in the launch file')
 
 
+@pytest.mark.ros     # imports the nodes (rclpy)
 def test_the_launch_files_defaults_are_the_commands():
     from rollover_kinematics.commands.main import build_parser
     from rollover_kinematics.graph.runner import graph_commands

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -35,6 +36,23 @@ def _ip(*args: str, ns: str | None = None) -> None:
     proc = subprocess.run(argv, capture_output=True, text=True, timeout=30)
     if proc.returncode:
         raise OSError(f'{" ".join(argv)}: {proc.stderr.strip()}')
+
+
+def _wait_link_up(ns: str, dev: str, addr: str, timeout_s: float = 30.0) -> None:
+    """Until the veth end has carrier (LOWER_UP) and its address: a participant started
+    before that finds no interface for its whitelisted address and cannot create its
+    readers ('Problem creating associated Reader'; seen on a loaded machine)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        show = subprocess.run(['ip', '-n', ns, '-o', 'addr', 'show', 'dev', dev],
+                              capture_output=True, text=True, timeout=30).stdout
+        state = subprocess.run(['ip', '-n', ns, '-o', 'link', 'show', 'dev', dev],
+                               capture_output=True, text=True, timeout=30).stdout
+        if 'LOWER_UP' in state and f'inet {addr}/' in show:
+            return
+        if time.monotonic() > deadline:
+            raise OSError(f'{ns}/{dev} not up with {addr} after {timeout_s:g} s: {state}{show}')
+        time.sleep(0.05)
 
 
 @pytest.fixture(scope='module')
@@ -62,6 +80,8 @@ def link(tmp_path_factory, request):
             _ip('addr', 'add', f'{addr}/24', 'dev', dev, ns=ns)
             _ip('link', 'set', dev, 'up', ns=ns)
             _ip('link', 'set', 'lo', 'up', ns=ns)
+        for (ns, addr), dev in ((sides['a'], f'{tag}va'), (sides['b'], f'{tag}vb')):
+            _wait_link_up(ns, dev, addr)
     except (OSError, subprocess.SubprocessError) as error:
         pytest.skip(f'cannot set up network namespaces: {error}')
     base = tmp_path_factory.mktemp('netns')

@@ -55,9 +55,10 @@ chromium:
 demo: venv
 	@$(BIN)/python -m rollover_kinematics demo --out out/demo
 
-# Two pytest-xdist workers, each test module on one worker (its module fixtures made once);
+# Two pytest-xdist workers: one runs the `ros` tests (one ROS graph at a time), the other
+# the rest, a module at a time (test/conftest.py groups them for --dist loadgroup).
 # `pytest -m "not ros"` runs the tests that need no ROS 2, `-m "not slow"` the quick ones.
-PYTEST_ARGS ?= -n 2 --dist loadscope
+PYTEST_ARGS ?= -n 2 --dist loadgroup
 test: venv $(ISOMME_STAMP) $(JS_STAMP) chromium
 	@ROLLOVER_PYISOMME_PYTHON=$(CURDIR)/$(ISOMME_VENV)/bin/python $(BIN)/python -m pytest -q $(PYTEST_ARGS) test
 

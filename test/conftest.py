@@ -19,6 +19,17 @@ def repo() -> Path:
     return REPO
 
 
+def pytest_collection_modifyitems(config, items):
+    """For pytest-xdist's --dist loadgroup (`make test`): every `ros` test in one group, so
+    one worker runs the ROS graphs one at a time while the other runs the rest, each other
+    module in a group of its own (its module fixtures made once). Two graphs at once on
+    this 2-core machine made their timing races fail (a consumer counted gone 2 messages
+    before its end, a kill -9 partial without metadata, hangs past the run timeout)."""
+    for item in items:
+        group = 'ros' if item.get_closest_marker('ros') else item.module.__name__
+        item.add_marker(pytest.mark.xdist_group(group))
+
+
 # --------------------------------------------------------------------------- session bags
 # Made once per session (per xdist worker) in a tmp_path_factory directory and shared by
 # every module that reads them: READ ONLY. A test that changes a bag copies it first

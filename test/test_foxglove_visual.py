@@ -22,8 +22,6 @@ import numpy as np
 import pytest
 from ruamel.yaml import YAML
 
-from rollover_kinematics.commands.reconstruct import reconstruct_bag
-from rollover_kinematics.commands.simulate import simulate_bag
 from rollover_kinematics.core.params import ReconstructionParams
 from rollover_kinematics.errors import CdrError
 from rollover_kinematics.io import cdr, outputs, visual
@@ -154,6 +152,7 @@ def test_vehicle_model_reads_like_the_filmstrip():
         assert marker.color.a == 1.0
 
 
+@pytest.mark.ros
 def test_vehicle_markers_round_trip_through_rclpy():
     serialization = pytest.importorskip('rclpy.serialization')
     msg = pytest.importorskip('visualization_msgs.msg',
@@ -197,31 +196,27 @@ def with_visual_topics(bag: Path, out: Path) -> Path:
 
 @pytest.fixture(scope='module')
 def work(tmp_path_factory):
-    base = tmp_path_factory.mktemp('foxglove_bags')
-    simulate_bag(base / 'sim', 10000.0, 1.0, 'none', 0)
-    return base
+    return tmp_path_factory.mktemp('foxglove_bags')
 
 
 @pytest.fixture(scope='module')
-def batch_bag(work):
-    reconstruct_bag(work / 'sim', work / 'batch', PARAMS, '/imu/data_raw', quiet=True)
-    return work / 'batch'
+def batch_bag(rec_bag):
+    return rec_bag                   # conftest: sim_bag reconstructed with PARAMS
 
 
-def _run_bag(work: Path, layout: str) -> Path:
+def _run_bag(work: Path, sim: Path, layout: str) -> Path:
     """The `run` output of the simulated bag in `layout` (made once per module)."""
     pytest.importorskip('rclpy')
     from rollover_kinematics.graph.runner import run_graph
     out = work / f'run_{layout}'
     if not (out / 'metadata.yaml').is_file():
-        run_graph(work / 'sim', out, PARAMS, 0.0, None, 0.0, layout, timeout_s=300,
-                  echo=False)
+        run_graph(sim, out, PARAMS, 0.0, None, 0.0, layout, timeout_s=300, echo=False)
     return out
 
 
 @pytest.fixture(scope='module', params=['composed', 'separate'])
-def run_bag(request, work):
-    return _run_bag(work, request.param)
+def run_bag(request, work, sim_bag):
+    return _run_bag(work, sim_bag, request.param)
 
 
 RUN = [pytest.mark.ros, pytest.mark.slow]
@@ -229,11 +224,11 @@ RUN = [pytest.mark.ros, pytest.mark.slow]
 
 @pytest.fixture(params=['batch', pytest.param('composed', marks=RUN),
                         pytest.param('separate', marks=RUN)])
-def output_bag(request, work):
+def output_bag(request, work, sim_bag):
     if request.param == 'batch':
         bag = request.getfixturevalue('batch_bag')
     else:
-        bag = _run_bag(work, request.param)
+        bag = _run_bag(work, sim_bag, request.param)
     return request.param, with_visual_topics(bag, work / f'{bag.name}_complete')
 
 

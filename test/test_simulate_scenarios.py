@@ -89,7 +89,7 @@ def test_demo_scenario_batch(tmp_path, capsys):
     assert (tmp_path / 'demo' / 'params.yaml').read_text() == scenario_parameters_yaml(
         scenario('soil_trip'))
     assert 'at-rest attitude check, bias window' in out and 'end window [2.700' in out
-    full = [line for line in out.splitlines() if 'full record' in line][0]
+    full = next(line for line in out.splitlines() if 'full record' in line)
     assert float(full.split()[3]) < 0.001 and float(full.split()[6]) < 0.005
 
 
@@ -167,6 +167,7 @@ def test_end_condition_none_reports_none_and_a_record_that_does_not_end_at_rest(
     assert end.level == 'OK' and 'not checked' in end.message
 
 
+@pytest.mark.slow
 def test_report_summary_shows_the_end_condition_and_at_rest_checks(tmp_path):
     pytest.importorskip('matplotlib')
     from rollover_kinematics.report import write_report

@@ -133,7 +133,7 @@ def test_surveyed_final_position(case, seed):
     rest = _run(record, sim, gyro, accel, end_condition='rest')
     surveyed = _run(record, sim, gyro, accel, end_condition='rest',
                     final_position_world=tuple(sim.position_world[-1]))
-    angle, position, final = _errors(surveyed, sim)
+    _angle, position, final = _errors(surveyed, sim)
     assert final < 0.01
     assert final < 1e-9                      # equal to the survey up to rounding
     assert position <= _errors(rest, sim)[1] + 0.002
@@ -283,7 +283,7 @@ def test_detection_needs_rest_and_gravity():
         detect_end_window(t, gyro, accel, _offsets(), 9.80665, True)
     gyro[:] = 0.0
     gyro[(t > 0.85) & (t < 0.86), 0] = 0.15             # a knock: the quiet run is too short
-    with pytest.raises(DataError, match='the quiet run at the end lasts 0.1'):
+    with pytest.raises(DataError, match=r'the quiet run at the end lasts 0\.1'):
         detect_end_window(t, gyro, accel, _offsets(), 9.80665, True)
     falling = np.zeros((t.size, 3))                      # free fall is quiet but not rest
     assert detect_end_window(t, np.zeros((t.size, 3)), falling, _offsets(), 9.80665,
@@ -318,7 +318,7 @@ def test_given_end_window_is_checked():
              end_window_s=(2.0, 3.0))
     with pytest.raises(DataError, match=r'end_window_s \[4.0, 5.0\] lies outside the data'):
         _run(record, sim, sim.gyro_body, sim.accel_body, end_window_s=(4.0, 5.0))
-    with pytest.raises(DataError, match='shorter than 0.2 s'):
+    with pytest.raises(DataError, match=r'shorter than 0\.2 s'):
         _run(record, sim, sim.gyro_body, sim.accel_body, end_window_s=(4.0, 4.1))
 
 

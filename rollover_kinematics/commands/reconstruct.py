@@ -109,7 +109,7 @@ def reconstruct_bag(source: Path, out: Path, params_file: Path | None, imu_topic
     if node_values:
         print(f"note: {params_file}: {', '.join(sorted(node_values))} only affect the streaming "
               f'nodes; reconstruct ignores them', file=sys.stderr)
-    check_memory(f'reconstruct {source} {imu_topic}', topic_chunks(source, imu_topic).count,
+    check_memory(f'reconstruct {source} {imu_topic}', topic_chunks(source, imu_topic).n_messages,
                  RECONSTRUCT_BYTES_PER_SAMPLE)
     record = bag_record('reconstruct', params, source, read_provenance(source))
     progress.advance()

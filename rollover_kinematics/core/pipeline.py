@@ -516,10 +516,14 @@ class Conditioner:
         lag_samples = self._lag_samples
         if self._lag_s is not None:
             lag_samples = int(round(self._lag_s * rate_hz))
+        gyro: ZeroPhaseCfcStream | CausalCfcFilter
+        accel: ZeroPhaseCfcStream | CausalCfcFilter
         if self.filter_mode == 'zero_phase':
-            gyro = ZeroPhaseCfcStream(params.gyro_cfc, rate_hz, 3, lag_samples)
-            accel = ZeroPhaseCfcStream(params.accel_cfc, rate_hz, 3, lag_samples)
-            gyro.lag_samples = accel.lag_samples = max(gyro.lag_samples, accel.lag_samples)
+            zp_gyro = ZeroPhaseCfcStream(params.gyro_cfc, rate_hz, 3, lag_samples)
+            zp_accel = ZeroPhaseCfcStream(params.accel_cfc, rate_hz, 3, lag_samples)
+            zp_gyro.lag_samples = zp_accel.lag_samples = max(zp_gyro.lag_samples,
+                                                             zp_accel.lag_samples)
+            gyro, accel = zp_gyro, zp_accel
         else:
             gyro = CausalCfcFilter(params.gyro_cfc, rate_hz, 3)
             accel = CausalCfcFilter(params.accel_cfc, rate_hz, 3)
@@ -544,9 +548,11 @@ class Conditioner:
             t_s = stamps_to_seconds(buffered.stamps_ns, buffered.stamps_ns[0])
             if t_s[-1] <= self.params.bias_window_s[1]:
                 return _empty()
-            self._start(buffered, t_s)
             samples = buffered
-        return self._filter(correct_offsets(samples, self.offsets), finish=False)
+            offsets = self._start(buffered, t_s)
+        else:
+            offsets = self.offsets
+        return self._filter(correct_offsets(samples, offsets), finish=False)
 
     def finish(self) -> ImuSamples:
         """End of stream: flush the filters. Raises if the bias window never completed
@@ -555,29 +561,34 @@ class Conditioner:
             buffered = _concat(self._pending) if self._pending else None
             if buffered is None or len(buffered.stamps_ns) == 0:
                 return _empty()
-            self._start(buffered, stamps_to_seconds(buffered.stamps_ns, buffered.stamps_ns[0]))
-            ready = self._filter(correct_offsets(buffered, self.offsets), finish=False)
+            offsets = self._start(buffered, stamps_to_seconds(buffered.stamps_ns,
+                                                              buffered.stamps_ns[0]))
+            ready = self._filter(correct_offsets(buffered, offsets), finish=False)
             return _concat([ready, self._filter(None, finish=True)])
         return self._filter(None, finish=True)
 
-    def _start(self, buffered: ImuSamples, t_s: np.ndarray) -> None:
+    def _start(self, buffered: ImuSamples, t_s: np.ndarray) -> Offsets:
         """Filters (if the rate was not given) and offsets from the buffered samples."""
         if self._gyro_filter is None:
             self._build_filters(nominal_rate_hz(buffered.stamps_ns))
         # raises if the window lies outside the data
         self.offsets = offsets_from_params(t_s, buffered.gyro, buffered.accel, self.params)
         self._pending = []
+        return self.offsets
 
     def _filter(self, samples: ImuSamples | None, finish: bool) -> ImuSamples:
+        gyro_filter, accel_filter = self._gyro_filter, self._accel_filter
+        assert gyro_filter is not None and accel_filter is not None   # built by _start
         if samples is not None:
             self._stamps.append(np.asarray(samples.stamps_ns, dtype=np.int64))
-            gyro = self._gyro_filter.push(samples.gyro)
-            accel = self._accel_filter.push(samples.accel)
+            gyro = gyro_filter.push(samples.gyro)
+            accel = accel_filter.push(samples.accel)
         else:
             gyro = accel = np.empty((0, 3))
-        if finish and isinstance(self._gyro_filter, ZeroPhaseCfcStream):
-            gyro = np.concatenate([gyro, self._gyro_filter.finish()])
-            accel = np.concatenate([accel, self._accel_filter.finish()])
+        if finish and isinstance(gyro_filter, ZeroPhaseCfcStream) \
+                and isinstance(accel_filter, ZeroPhaseCfcStream):
+            gyro = np.concatenate([gyro, gyro_filter.finish()])
+            accel = np.concatenate([accel, accel_filter.finish()])
         count = gyro.shape[0]
         stamps = np.concatenate(self._stamps) if self._stamps else np.empty(0, np.int64)
         self._stamps = [stamps[count:]]

@@ -125,7 +125,7 @@ class TopicChunks(NamedTuple):
     """The messages of one topic, chunk by chunk (`topic_chunks`)."""
 
     msgtype: str
-    count: int                                       # as the index or metadata counts them
+    n_messages: int                                    # as the index or metadata counts them
     chunks: Iterator[tuple[np.ndarray, list[bytes]]]  # (log times int64 ns, CDR payloads)
 
 
@@ -290,10 +290,10 @@ def read_fields(path: Path | str, topic: str, fields: Sequence[str],
     """
     reader = topic_chunks(path, topic)
     if msgtype is not None and reader.msgtype != msgtype:
-        if reader.count == 0:
+        if reader.n_messages == 0:
             raise BagError(f'Topic {topic!r} in bag {path} has no messages.')
         raise wrong_type(path, topic, reader.msgtype, msgtype)
-    filler = _FieldsFiller(path, topic, reader.msgtype, reader.count, fields)
+    filler = _FieldsFiller(path, topic, reader.msgtype, reader.n_messages, fields)
     for times, payloads in reader.chunks:
         filler.push(times, payloads)
     return filler.result()

@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import NamedTuple, TextIO
+from typing import NamedTuple, TextIO, overload
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -286,6 +286,10 @@ def _at_stamps(record, stamps: np.ndarray):
 
 
 # --------------------------------------------------------------------------- axes
+@overload
+def flip_vectors(v: np.ndarray) -> np.ndarray: ...
+@overload
+def flip_vectors(v: None) -> None: ...
 def flip_vectors(v: np.ndarray | None) -> np.ndarray | None:
     """(vx, -vy, -vz): the 180 deg rotation about x between REP-103 and J211 axes."""
     return None if v is None else np.asarray(v, dtype=float) * _FLIP
@@ -582,10 +586,11 @@ def read_madymo(path: Path | str) -> dict[str, tuple[int, np.ndarray]]:
     root = ET.parse(path).getroot()
     out = {}
     for func in root.iter('FUNCTION.XY'):
-        text = func.find('TABLE').text
-        lines = [ln.strip() for ln in text.strip().splitlines()]
+        table_element = func.find('TABLE')
+        text = table_element.text if table_element is not None else None
+        lines = [ln.strip() for ln in (text or '').strip().splitlines()]
         if lines and lines[0].startswith('|'):
             lines = lines[1:]
         table = np.array([[float(v) for v in ln.split()] for ln in lines if ln])
-        out[func.get('NAME')] = (int(func.get('ID')), table.reshape(-1, 2))
+        out[func.get('NAME', '')] = (int(func.get('ID', '0')), table.reshape(-1, 2))
     return out

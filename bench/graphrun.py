@@ -164,14 +164,18 @@ def reconstruct_measured(bag: Path, out: Path) -> dict:
 def check_output(out: Path, ref: Path | None, samples: int) -> dict:
     """Counts per topic against `samples` (zero loss), odometry against `ref`."""
     from rollover_kinematics.core import quaternion as quat
-    from rollover_kinematics.io import cdr, outputs
+    from rollover_kinematics.io import cdr, outputs, visual
     from rollover_kinematics.io.bag import list_topics, read_topic_raw
     try:
         counts = {t: c for t, (_, c) in list_topics(out).items()}
     except Exception as exc:  # noqa: BLE001
         return {'counts': {}, 'loss': f'no bag: {exc}'}
-    full = {t: c for t, c in counts.items() if t != outputs.DATA_QUALITY_TOPIC}
+    # recorded once per stream, not per sample (the viewer topics: io/recording.py)
+    once = {visual.TF_STATIC_TOPIC, visual.VEHICLE_TOPIC}
+    lost_once = {t: 1 - counts[t] for t in once if t in counts and counts[t] != 1}
+    full = {t: c for t, c in counts.items() if t not in once | {outputs.DATA_QUALITY_TOPIC}}
     lost = {t: samples - c for t, c in full.items() if c != samples}
+    lost.update(lost_once)
     result = {'counts': counts, 'loss': 'zero loss' if full and not lost else f'LOSS {lost}'}
     if ref is not None and not lost:
         a = cdr.decode_odometry(read_topic_raw(ref, outputs.ODOMETRY_TOPIC)[1])

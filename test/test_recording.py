@@ -14,7 +14,7 @@ from ruamel.yaml import YAML
 from rollover_kinematics.commands.main import main
 from rollover_kinematics.commands.simulate import simulate_bag
 from rollover_kinematics.errors import BagWriteError
-from rollover_kinematics.io import cdr, outputs, qos
+from rollover_kinematics.io import cdr, outputs, qos, visual
 from rollover_kinematics.io.bag import list_topics, read_topic_raw
 from rollover_kinematics.io.mcap_recover import recover
 from rollover_kinematics.io.recording import (
@@ -189,3 +189,154 @@ def test_recorded_topics_come_from_the_outputs_table():
     assert topics['/rollover/points/head/odometry'] == cdr.ODOMETRY
     assert topics['/rollover/data_quality'] == outputs.DIAGNOSTIC_ARRAY
     assert not any('validation' in t for t in topics)           # reconstruct's own
+
+
+def _odometry_like(stamps: np.ndarray) -> cdr.CdrBlock:
+    """Messages of another size (the writer does not decode them)."""
+    rows = np.zeros((stamps.size, 700), np.uint8)
+    rows[:, :8] = stamps.astype('<i8').view(np.uint8).reshape(-1, 8)
+    return cdr.CdrBlock(rows)
+
+
+def _write_ticks(rec: Recording, ticks: int, per_tick: int, pieces: list[int]) -> None:
+    """A live stream: `per_tick` samples of both topics each tick (10 kHz stamps, on
+    from the last written), then the pump."""
+    for _ in range(ticks):
+        first = rec.last_log['/rollover/odometry'] + 100_000 if rec.counts[
+            '/rollover/odometry'] else 10 ** 9
+        block, stamps = imu(per_tick, first)
+        rec.write('/rollover/imu_filtered', block, stamps)
+        rec.write('/rollover/odometry', _odometry_like(stamps), stamps)
+        if rec.paced:
+            pieces.append(rec.pump())
+
+
+def _same_bag(a, b) -> None:
+    assert list_topics(a) == list_topics(b)
+    for topic in TOPICS:
+        log_a, payloads_a, _ = read_topic_raw(a, topic)
+        log_b, payloads_b, _ = read_topic_raw(b, topic)
+        np.testing.assert_array_equal(log_a, log_b)
+        assert list(payloads_a) == list(payloads_b), topic
+    meta_a, meta_b = metadata(a), metadata(b)
+    assert meta_a['custom_data'] == meta_b['custom_data'] == {'log_time': 'header'}
+    assert meta_a['topics_with_message_count'] == meta_b['topics_with_message_count']
+    assert meta_a['message_count'] == meta_b['message_count']
+
+
+def test_paced_recording_gathers_and_hands_over_pieces(tmp_path):
+    """Paced (imu_pipeline): write only gathers; each pump hands the writer at most
+    pieces_per_pump pieces of about chunk_size bytes, each of both topics up to one log
+    time, written as one chunk; close writes the rest; the bag holds what an unpaced
+    recording of the same writes holds."""
+    chunk = 2 ** 14
+    rec = Recording(tmp_path / 'paced', TOPICS, log_time='header', chunk_size=chunk,
+                    paced=True)
+    rec.open()
+    calls: list[tuple[str, int]] = []
+    write_batch = rec.writer.write_batch
+    rec.writer.write_batch = lambda *a, **k: (calls.append((a[0], len(a[1]))),
+                                              write_batch(*a, **k))
+    block, stamps = imu(10, 10 ** 8)
+    rec.write('/rollover/imu_filtered', block, stamps)
+    rec.write('/rollover/odometry', _odometry_like(stamps), stamps)
+    assert calls == [] and rec.pump() == 0           # less than a piece: it waits
+    pieces: list[int] = []
+    _write_ticks(rec, 60, 10, pieces)                 # 10 samples of 1.1 kB per tick
+    assert max(pieces) == 1 and sum(pieces) == len(rec.writer.chunks) > 20
+    # every piece: both topics, up to one log time, one chunk of about chunk_size
+    assert all(c.counts.keys() == {1, 2} for c in rec.writer.chunks)
+    assert {n for _, n in calls} == {16}           # 16 samples of 1 086 B of records
+    starts = [c.start for c in rec.writer.chunks]
+    assert starts == sorted(starts) and all(
+        a.end < b.start for a, b in zip(rec.writer.chunks, rec.writer.chunks[1:]))
+    handed = len(calls)
+    paced = rec.close()
+    assert len(calls) == handed + 2                   # the rest, at the end
+    plain = Recording(tmp_path / 'plain', TOPICS, log_time='header', chunk_size=chunk)
+    block, stamps = imu(10, 10 ** 8)
+    plain.write('/rollover/imu_filtered', block, stamps)
+    plain.write('/rollover/odometry', _odometry_like(stamps), stamps)
+    _write_ticks(plain, 60, 10, [])
+    _same_bag(paced, plain.close())
+
+
+def test_paced_recording_drains_a_backlog_and_keeps_up(tmp_path):
+    """A burst (the bias window closing: thousands of rows at once) is handed over
+    pieces_per_pump pieces a pump; beyond backlog_rows a pump drains down to it (a
+    replay at rate 0 keeps up, memory bounded). Same bag as unpaced."""
+    kw = dict(log_time='header', chunk_size=2 ** 14, backlog_rows=300)
+    rec = Recording(tmp_path / 'paced', TOPICS, paced=True, pieces_per_pump=2, **kw)
+    pieces: list[int] = []
+    _write_ticks(rec, 1, 250, pieces)                 # a burst below backlog_rows
+    assert pieces == [2] and rec.gathered_rows['/rollover/odometry'] == 250 - 2 * 16
+    _write_ticks(rec, 3, 20, pieces)                  # then a live stream: it drains
+    assert pieces[1:] == [2, 2, 2] and rec.gathered_rows['/rollover/odometry'] == 218 - 3 * 12
+    _write_ticks(rec, 1, 2000, pieces)                # a replay's block
+    assert pieces[-1] > 100 and 285 <= rec.gathered_rows['/rollover/odometry'] <= 300
+    paced = rec.close()
+    plain = Recording(tmp_path / 'plain', TOPICS, **kw)
+    _write_ticks(plain, 1, 250, [])
+    _write_ticks(plain, 3, 20, [])
+    _write_ticks(plain, 1, 2000, [])
+    _same_bag(paced, plain.close())
+
+
+def test_a_full_disk_stops_a_paced_recording(tmp_path, monkeypatch):
+    rec = Recording(tmp_path / 'out', TOPICS, log_time='header', chunk_size=2 ** 14,
+                    paced=True)
+    _write_ticks(rec, 10, 10, [])
+    partial = rec.partial
+
+    def full(*_):
+        raise OSError(errno.ENOSPC, 'No space left on device')
+    monkeypatch.setattr(rec.writer, '_write', full)
+    block, stamps = imu(20, 2 * 10 ** 9)
+    rec.write('/rollover/imu_filtered', block, stamps)       # gathered: nothing written
+    rec.write('/rollover/odometry', _odometry_like(stamps), stamps)
+    assert rec.gathered_bytes > 2 ** 14
+    with pytest.raises(BagWriteError, match=r'the disk is full \(ENOSPC'):
+        rec.pump()
+    block, stamps = imu(10, 10 ** 10)
+    with pytest.raises(BagWriteError, match='disk is full'):
+        rec.write('/rollover/imu_filtered', block, stamps)
+    assert rec.close() is None and partial.is_dir() and not rec.gathered_bytes
+
+
+def test_paced_recording_derives_the_viewer_topics_with_each_piece(tmp_path):
+    """With the viewer topics, paced: /tf comes from the odometry of each piece (not at
+    write), with its log times; /tf_static and /rollover/vehicle once; the same bag as
+    unpaced, /tf included."""
+    from rollover_kinematics.core.params import ReconstructionParams
+
+    def odometry(n: int, t0_ns: int):
+        stamps = t0_ns + np.arange(n, dtype=np.int64) * 100_000
+        pose = np.linspace(0.0, 1.0, 3 * n).reshape(n, 3)
+        return outputs.odometry_topic(outputs.ODOMETRY_TOPIC, stamps, pose,
+                                      np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)), pose, pose)
+
+    def record(out, paced: bool):
+        rec = Recording(out, TOPICS, log_time='header', chunk_size=2 ** 14, paced=paced,
+                        viewer=ReconstructionParams())
+        for k in range(40):
+            item = odometry(10, 10 ** 9 + k * 10 ** 6)
+            rec.write(outputs.ODOMETRY_TOPIC, item.payloads, item.log_time_ns)
+            if paced:
+                assert rec.writer is None or visual.TF_TOPIC not in rec.writer.topics or \
+                    rec.writer.topics[visual.TF_TOPIC].count == \
+                    rec.writer.topics[outputs.ODOMETRY_TOPIC].count   # with its odometry
+                rec.pump()
+        return rec, rec.close()
+    rec, paced = record(tmp_path / 'paced', True)
+    assert rec.counts[visual.TF_TOPIC] == 400
+    _, plain = record(tmp_path / 'plain', False)
+    topics = list_topics(paced)
+    assert topics == list_topics(plain)
+    assert topics[visual.TF_TOPIC] == (visual.TF_MESSAGE, 400)
+    assert topics[visual.TF_STATIC_TOPIC][1] == topics[visual.VEHICLE_TOPIC][1] == 1
+    for topic in (t for t, (_, count) in topics.items() if count):
+        log_a, payloads_a, _ = read_topic_raw(paced, topic)
+        log_b, payloads_b, _ = read_topic_raw(plain, topic)
+        np.testing.assert_array_equal(log_a, log_b)
+        assert list(payloads_a) == list(payloads_b), topic
+    assert offered_qos(paced) == offered_qos(plain)

@@ -21,6 +21,16 @@ at a time: a live stream arrives in batches of a few dozen, and the writer's cos
 batch (a killed process loses what is gathered and the chunk being filled; SIGINT,
 SIGTERM and the end of a stream write everything).
 
+Paced (`paced=True`, imu_pipeline's record:=): `write` only gathers, and `pump` (the
+node's timer, every tick) hands the writer pieces: all topics' oldest gathered messages
+up to one log time, about `chunk_size` bytes together, written at once as one chunk (all
+topics of a time span in it). At most `pieces_per_pump` (2) pieces a call, more only
+while a topic has more than `backlog_rows` (4000) gathered (a replay at rate 0 keeps up,
+memory stays bounded). Handing 2000 rows of every topic to the writer at once took one
+live tick tens of ms (about 9 us/sample of the writer's work in one go, every 200 ms at
+10 kHz, and 3000 rows at once when the bias window closes); a piece is 1-2 ms. The bag
+holds the same messages, log times and metadata either way; only the chunking differs.
+
 Viewer topics (`viewer`: the reconstruction parameters, when the recorded topics include
 /rollover/odometry and not /tf): /tf is derived from each odometry batch written (one
 world -> base_link transform per message, its stamp and log time; io/visual.py's
@@ -47,6 +57,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 
 from rollover_kinematics.errors import BagWriteError
+from rollover_kinematics.io import mcap_records as rec
 from rollover_kinematics.io import outputs, visual
 from rollover_kinematics.io.cdr import CdrBlock
 from rollover_kinematics.io.mcap_writer import Rosbag2McapWriter
@@ -56,6 +67,8 @@ LOG_TIME_KEY = 'log_time'        # metadata.yaml custom_data key
 PAST_S = 10.0
 CHUNK_SIZE = 2 ** 18             # 256 kB: a killed recorder loses at most this much
 FLUSH_ROWS = 2000
+PIECES_PER_PUMP = 2              # paced: pieces (about chunk_size each) per pump call
+BACKLOG_ROWS = 2 * FLUSH_ROWS    # paced: beyond this many rows of a topic, pump drains
 
 if TYPE_CHECKING:
     from rollover_kinematics.core.params import ReconstructionParams
@@ -108,7 +121,7 @@ class OutputSink(Protocol):
 
     @property
     def is_open(self) -> bool:
-        """A bag is being written."""
+        """A bag is being written (or messages gathered for it wait)."""
 
     def write(self, topic: str, payloads: CdrBlock | Sequence[bytes],
               stamps_ns: np.ndarray) -> None:
@@ -128,7 +141,9 @@ class Recording:
                  qos: QosLookup | None = None, log_time: str = 'auto',
                  overwrite: bool = False, chunk_size: int = CHUNK_SIZE,
                  register_at_open: bool = False, flush_rows: int = FLUSH_ROWS,
-                 viewer: ReconstructionParams | None = None) -> None:
+                 viewer: ReconstructionParams | None = None, paced: bool = False,
+                 pieces_per_pump: int = PIECES_PER_PUMP,
+                 backlog_rows: int = BACKLOG_ROWS) -> None:
         if log_time not in LOG_TIME_MODES:
             raise BagWriteError(f"log_time must be one of {', '.join(LOG_TIME_MODES)}, "
                                 f'got {log_time!r}')
@@ -145,6 +160,9 @@ class Recording:
         self.chunk_size = int(chunk_size)
         self.register_at_open = register_at_open    # else a topic's first message adds it
         self.flush_rows = int(flush_rows)
+        self.paced = paced               # write gathers, pump hands over (module text)
+        self.pieces_per_pump = max(1, int(pieces_per_pump))
+        self.backlog_rows = int(backlog_rows)
         self.stream = 1
         self.path = stream_path(self.out, 1)
         self.writer: Rosbag2McapWriter | None = None
@@ -159,12 +177,15 @@ class Recording:
         self.gathered: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {
             t: [] for t in self.topics}      # (log times, rows) not handed to the writer
         self.gathered_rows = dict.fromkeys(self.topics, 0)
+        self.gathered_bytes = 0
         self.statics_written = False
 
     # ------------------------------------------------------------------ bag
     @property
     def is_open(self) -> bool:
-        return self.writer is not None
+        """A bag is being written, or messages gathered for it wait (a stream after the
+        first opens its bag when they are handed over)."""
+        return self.writer is not None or self.gathered_bytes > 0
 
     @property
     def partial(self) -> Path | None:
@@ -201,15 +222,17 @@ class Recording:
         if receive_ns is None:
             receive_ns = time.time_ns()
         receive = np.broadcast_to(np.asarray(receive_ns, np.int64), stamps.shape)
+        block = _one_size(payloads)
         if self.viewer is not None and topic == outputs.ODOMETRY_TOPIC:
-            self._write_viewer(payloads, stamps, receive)
+            # paced: /tf is derived from the odometry rows of each piece (_to_writer_tf)
+            self._write_viewer(payloads, stamps, receive,
+                               tf_now=not (self.paced and block is not None))
         if self.log_time is None:
             self.log_time = choose_log_time(self.mode, int(stamps[0]), int(receive[0]))
         log = stamps if self.log_time == 'header' else receive
         log = np.maximum.accumulate(np.maximum(log, self.last_log[topic]))
         self.last_log[topic] = int(log[-1])
         self.counts[topic] += int(stamps.size)
-        block = _one_size(payloads)
         gathered = self.gathered[topic]
         if gathered and (block is None or block.size != gathered[0][1].shape[1]):
             self._hand_over(topic)
@@ -218,19 +241,24 @@ class Recording:
             return
         gathered.append((log, block.rows))
         self.gathered_rows[topic] += block.count
-        if self.gathered_rows[topic] >= self.flush_rows:
+        self.gathered_bytes += block.rows.nbytes
+        if not self.paced and self.gathered_rows[topic] >= self.flush_rows:
             self._hand_over(topic)
 
     def _write_viewer(self, odometry: CdrBlock | Sequence[bytes], stamps: np.ndarray,
-                      receive: np.ndarray) -> None:
-        """/tf for these odometry messages; /tf_static and /rollover/vehicle with the
-        stream's first (module text)."""
+                      receive: np.ndarray, tf_now: bool = True) -> None:
+        """/tf for these odometry messages (unless not `tf_now`: then with each piece of
+        odometry handed over); /tf_static and /rollover/vehicle with the stream's first
+        (module text)."""
         if not self.statics_written:
             self.statics_written = True
             for item in visual.static_topics(self.viewer, int(stamps[0]), outputs.WORLD_FRAME,
                                              outputs.BASE_FRAME):
                 self.write(item.topic, item.payloads, item.log_time_ns, receive[:1])
-        self.write(visual.TF_TOPIC, visual.tf_from_odometry(odometry), stamps, receive)
+        if tf_now:
+            self.write(visual.TF_TOPIC, visual.tf_from_odometry(odometry), stamps, receive)
+        else:                 # the log times /tf would get: the odometry's (same clamp)
+            self.counts[visual.TF_TOPIC] += int(stamps.size)
 
     def _hand_over(self, topic: str) -> None:
         """Give the writer what is gathered of `topic`."""
@@ -240,7 +268,90 @@ class Recording:
         self.gathered[topic], self.gathered_rows[topic] = [], 0
         log = np.concatenate([g[0] for g in gathered]) if len(gathered) > 1 else gathered[0][0]
         rows = np.concatenate([g[1] for g in gathered]) if len(gathered) > 1 else gathered[0][1]
+        self.gathered_bytes -= rows.nbytes
         self._to_writer(topic, log, CdrBlock(np.ascontiguousarray(rows)))
+        if self.paced and self.viewer is not None and topic == outputs.ODOMETRY_TOPIC:
+            self._to_writer_tf(log, rows)
+
+    # ------------------------------------------------------------------ paced
+    def pump(self) -> int:
+        """Paced: hand the writer whole pieces of what is gathered (module text): at most
+        `pieces_per_pump`, more while a topic has over `backlog_rows`; returns how many.
+        BagWriteError when the bag cannot be written."""
+        if self.failed is not None:
+            raise self.failed
+        if not self.paced or self.gathered_bytes < self.chunk_size:
+            return 0
+        limit = self.pieces_per_pump
+        over = max(self.gathered_rows.values()) - self.backlog_rows
+        if over > 0:                     # a backlog: down to backlog_rows, whole pieces
+            limit = None
+        return self._hand_over_pieces(limit, drain_to=max(0, self.backlog_rows))
+
+    def _hand_over_pieces(self, limit: int | None, drain_to: int = 0,
+                          whole: bool = False) -> int:
+        """Give the writer pieces of every topic's oldest gathered messages, each up to
+        the log time at which they reach chunk_size bytes of records together, and write
+        each as a chunk: `limit` pieces, or (None) until no topic has more than `drain_to`
+        rows gathered; only complete pieces unless `whole` (then the rest too). Returns
+        how many were written."""
+        topics = [t for t in self.topics if self.gathered[t]]
+        if not topics:
+            return 0
+        arrays = {}
+        for topic in topics:             # one array per topic
+            gathered = self.gathered[topic]
+            if len(gathered) > 1:
+                gathered[:] = [(np.concatenate([g[0] for g in gathered]),
+                                np.concatenate([g[1] for g in gathered]))]
+            arrays[topic] = gathered[0]
+        logs = np.concatenate([arrays[t][0] for t in topics])
+        width = np.concatenate([np.full(arrays[t][0].size, rec.MESSAGE_HEADER.itemsize
+                                        + arrays[t][1].shape[1], np.int64) for t in topics])
+        order = np.argsort(logs, kind='stable')
+        logs_sorted = logs[order]
+        ends = np.cumsum(width[order])
+        taken = dict.fromkeys(topics, 0)
+        pieces, base = 0, 0
+        while True:
+            k = int(np.searchsorted(ends, base + self.chunk_size, side='left'))
+            if k >= order.size and not whole:
+                break                    # not a whole piece left
+            if limit is not None and pieces >= limit:
+                break
+            if limit is None and max(arrays[t][0].size - taken[t]
+                                     for t in topics) <= drain_to:
+                break
+            cut = logs_sorted[min(k, order.size - 1)]
+            for topic in topics:         # its messages up to `cut`
+                log, rows = arrays[topic]
+                a, b = taken[topic], int(np.searchsorted(log, cut, side='right'))
+                if b > a:
+                    taken[topic] = b
+                    self._to_writer(topic, log[a:b], CdrBlock(rows[a:b]))
+                    if self.viewer is not None and topic == outputs.ODOMETRY_TOPIC:
+                        self._to_writer_tf(log[a:b], rows[a:b])
+            try:
+                self.writer.flush()
+            except OSError as error:
+                raise self._fail(error) from None
+            pieces += 1
+            last = int(np.searchsorted(logs_sorted, cut, side='right'))
+            if last >= order.size:
+                break
+            base = int(ends[last - 1])
+        for topic, n in taken.items():   # keep the rest
+            log, rows = arrays[topic]
+            self.gathered[topic] = [(log[n:], rows[n:])] if n < log.size else []
+            self.gathered_rows[topic] -= n
+            self.gathered_bytes -= rows[:n].nbytes
+        return pieces
+
+    def _to_writer_tf(self, log: np.ndarray, odometry_rows: np.ndarray) -> None:
+        """Paced: /tf of odometry rows being handed over, at their log times."""
+        tf = visual.TF_TOPIC
+        self.last_log[tf] = max(self.last_log[tf], int(log[-1]))
+        self._to_writer(tf, log, visual.tf_from_odometry(CdrBlock(odometry_rows)))
 
     def _to_writer(self, topic: str, log: np.ndarray, payloads) -> None:
         try:
@@ -255,7 +366,7 @@ class Recording:
     def _fail(self, error: OSError) -> BagWriteError:
         """Stop writing: keep the partial directory (complete chunks: `recover`)."""
         self.failed = write_error(self.path, self.partial, error)
-        self.gathered = {t: [] for t in self.topics}
+        self._drop_gathered()
         writer, self.writer = self.writer, None
         if writer is not None and writer.file is not None:
             file, writer.file = writer.file, None
@@ -270,6 +381,8 @@ class Recording:
         metadata.yaml); its path, None if nothing was open or it failed before."""
         if self.failed is not None:
             return None
+        if self.paced:
+            self._hand_over_pieces(None, whole=True)
         for topic in self.topics:
             self._hand_over(topic)
         writer = self.writer
@@ -293,10 +406,15 @@ class Recording:
 
     def abort(self) -> None:
         """Drop the current stream's partial bag."""
-        self.gathered = {t: [] for t in self.topics}
+        self._drop_gathered()
         writer, self.writer = self.writer, None
         if writer is not None:
             writer.abort()
+
+    def _drop_gathered(self) -> None:
+        self.gathered = {t: [] for t in self.topics}
+        self.gathered_rows = dict.fromkeys(self.topics, 0)
+        self.gathered_bytes = 0
 
     def next_stream(self) -> Path:
         """After `close`: the next stream goes to OUT-000k (opened on its first write)."""

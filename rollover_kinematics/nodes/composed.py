@@ -15,6 +15,11 @@ live topics are still published at publish_rate_hz (0 = every sample), for any
 downstream node. `log_time`: 'header', 'receive' or 'auto' (io/recording.py). A bag is
 complete at the end of each stream (OUT, then OUT-0002, ... when exit_at_end is false)
 and on SIGINT/SIGTERM; a write error (a full disk) stops the process with exit status 1.
+
+The recording is paced (io/recording.py): the nodes' ticks only gather what they record,
+and a timer of its own (every TICK_PERIOD_S) hands the writer a piece or two of about
+chunk_size bytes, so that no tick waits for the writer's whole backlog (a live stream's
+latency).
 """
 from __future__ import annotations
 
@@ -33,6 +38,7 @@ from rollover_kinematics.nodes.kinematics_integrator import KinematicsIntegrator
 from rollover_kinematics.nodes.node_main import run_main
 from rollover_kinematics.nodes.node_params import Param
 from rollover_kinematics.nodes.qos import offered_profiles
+from rollover_kinematics.nodes.stream_node import TICK_PERIOD_S, steady_timer
 
 NAME = 'imu_pipeline'
 
@@ -57,6 +63,7 @@ class PipelineRecording:
         self.nodes = nodes
         self.error: str | None = None
         self.printed = False
+        self.timer = None          # the pump timer (pipeline_recording)
 
     @property
     def is_open(self) -> bool:
@@ -67,6 +74,16 @@ class PipelineRecording:
             return
         try:
             self.recording.write(topic, payloads, stamps_ns)
+        except BagWriteError as error:
+            self.fail(str(error))
+
+    def pump(self) -> None:
+        """The timer's call: hand the writer a piece or two (io/recording.py, paced;
+        a later stream's bag opens with its first piece)."""
+        if self.error is not None:
+            return
+        try:
+            self.recording.pump()
         except BagWriteError as error:
             self.fail(str(error))
 
@@ -111,11 +128,14 @@ def pipeline_recording(integrator: KinematicsIntegratorNode,
     recording = Recording(v['record'], topics, qos=qos, log_time=str(v['log_time']),
                           overwrite=bool(v['overwrite']),
                           chunk_size=int(integrator.number('chunk_size', 1024)),
-                          register_at_open=True, viewer=integrator.params)
+                          register_at_open=True, viewer=integrator.params,
+                          paced=True)
     recording.open()
     integrator.get_logger().info(f'recording {", ".join(topics)} -> {v["record"]} '
                                  f'(log time {v["log_time"]})')
-    return PipelineRecording(recording, [integrator, conditioner])
+    sink = PipelineRecording(recording, [integrator, conditioner])
+    sink.timer = steady_timer(integrator, TICK_PERIOD_S, sink.pump)
+    return sink
 
 
 def build() -> list:

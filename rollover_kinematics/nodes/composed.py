@@ -23,6 +23,7 @@ latency).
 """
 from __future__ import annotations
 
+import gc
 import sys
 from pathlib import Path
 
@@ -152,6 +153,11 @@ def build() -> list:
         integrator.destroy_node()
         raise
     integrator.recording = conditioner.recording = recording
+    # What start-up made (modules, rclpy, numpy, scipy: most of the tracked objects)
+    # stays: out of the collector's way, a full collection mid-stream took 35-60 ms
+    # (a live stream's latency), now a few ms.
+    gc.collect()
+    gc.freeze()
     return [integrator, conditioner]
 
 

@@ -263,7 +263,7 @@ def test_paced_recording_gathers_and_hands_over_pieces(tmp_path):
 
 def test_paced_recording_drains_a_backlog_and_keeps_up(tmp_path):
     """A burst (the bias window closing: thousands of rows at once) is handed over
-    pieces_per_pump pieces a pump; beyond backlog_rows a pump drains down to it (a
+    pieces_per_pump pieces a pump; beyond backlog_rows a pump hands over everything (a
     replay at rate 0 keeps up, memory bounded). Same bag as unpaced."""
     kw = dict(log_time='header', chunk_size=2 ** 14, backlog_rows=300)
     rec = Recording(tmp_path / 'paced', TOPICS, paced=True, pieces_per_pump=2, **kw)
@@ -273,7 +273,8 @@ def test_paced_recording_drains_a_backlog_and_keeps_up(tmp_path):
     _write_ticks(rec, 3, 20, pieces)                  # then a live stream: it drains
     assert pieces[1:] == [2, 2, 2] and rec.gathered_rows['/rollover/odometry'] == 218 - 3 * 12
     _write_ticks(rec, 1, 2000, pieces)                # a replay's block
-    assert pieces[-1] > 100 and 285 <= rec.gathered_rows['/rollover/odometry'] <= 300
+    assert not rec.gathered_bytes and rec.counts['/rollover/odometry'] == 2310
+    assert rec.writer.topics['/rollover/odometry'].count == 2310
     paced = rec.close()
     plain = Recording(tmp_path / 'plain', TOPICS, **kw)
     _write_ticks(plain, 1, 250, [])

@@ -24,12 +24,14 @@ SIGTERM and the end of a stream write everything).
 Paced (`paced=True`, imu_pipeline's record:=): `write` only gathers, and `pump` (the
 node's timer, every tick) hands the writer pieces: all topics' oldest gathered messages
 up to one log time, about `chunk_size` bytes together, written at once as one chunk (all
-topics of a time span in it). At most `pieces_per_pump` (2) pieces a call, more only
-while a topic has more than `backlog_rows` (4000) gathered (a replay at rate 0 keeps up,
-memory stays bounded). Handing 2000 rows of every topic to the writer at once took one
-live tick tens of ms (about 9 us/sample of the writer's work in one go, every 200 ms at
-10 kHz, and 3000 rows at once when the bias window closes); a piece is 1-2 ms. The bag
-holds the same messages, log times and metadata either way; only the chunking differs.
+topics of a time span in it; /tf derived from the piece's odometry). At most
+`pieces_per_pump` (2) pieces a call; once a topic has more than `backlog_rows` (4000)
+gathered, everything gathered goes at once, as unpaced (a replay at rate 0, whose ticks
+bring 2000 rows each: the writer's cost stays as it was). Handing 2000 rows of every
+topic to the writer at once took a live tick 12-20 ms every 200 ms at 10 kHz (the
+writer's work, about 9 us/sample, in one go), and 3000 rows when the bias window closes
+up to 100 ms; a piece takes about 1 ms. The bag holds the same messages, log times and
+metadata either way; only the chunking differs.
 
 Viewer topics (`viewer`: the reconstruction parameters, when the recorded topics include
 /rollover/odometry and not /tf): /tf is derived from each odometry batch written (one
@@ -68,7 +70,7 @@ PAST_S = 10.0
 CHUNK_SIZE = 2 ** 18             # 256 kB: a killed recorder loses at most this much
 FLUSH_ROWS = 2000
 PIECES_PER_PUMP = 2              # paced: pieces (about chunk_size each) per pump call
-BACKLOG_ROWS = 2 * FLUSH_ROWS    # paced: beyond this many rows of a topic, pump drains
+BACKLOG_ROWS = 2 * FLUSH_ROWS    # paced: beyond this many rows of a topic, all at once
 
 if TYPE_CHECKING:
     from rollover_kinematics.core.params import ReconstructionParams
@@ -276,25 +278,23 @@ class Recording:
     # ------------------------------------------------------------------ paced
     def pump(self) -> int:
         """Paced: hand the writer whole pieces of what is gathered (module text): at most
-        `pieces_per_pump`, more while a topic has over `backlog_rows`; returns how many.
-        BagWriteError when the bag cannot be written."""
+        `pieces_per_pump`; returns how many (0 also when a topic had over `backlog_rows`
+        and everything went at once). BagWriteError when the bag cannot be written."""
         if self.failed is not None:
             raise self.failed
         if not self.paced or self.gathered_bytes < self.chunk_size:
             return 0
-        limit = self.pieces_per_pump
-        over = max(self.gathered_rows.values()) - self.backlog_rows
-        if over > 0:                     # a backlog: down to backlog_rows, whole pieces
-            limit = None
-        return self._hand_over_pieces(limit, drain_to=max(0, self.backlog_rows))
+        if max(self.gathered_rows.values()) > self.backlog_rows:
+            for topic in self.topics:    # a backlog (a replay): all of it, as unpaced
+                self._hand_over(topic)
+            return 0
+        return self._hand_over_pieces(self.pieces_per_pump)
 
-    def _hand_over_pieces(self, limit: int | None, drain_to: int = 0,
-                          whole: bool = False) -> int:
+    def _hand_over_pieces(self, limit: int | None, whole: bool = False) -> int:
         """Give the writer pieces of every topic's oldest gathered messages, each up to
         the log time at which they reach chunk_size bytes of records together, and write
-        each as a chunk: `limit` pieces, or (None) until no topic has more than `drain_to`
-        rows gathered; only complete pieces unless `whole` (then the rest too). Returns
-        how many were written."""
+        each as a chunk: `limit` pieces (None: no limit); only complete pieces unless
+        `whole` (then the rest too). Returns how many were written."""
         topics = [t for t in self.topics if self.gathered[t]]
         if not topics:
             return 0
@@ -318,9 +318,6 @@ class Recording:
             if k >= order.size and not whole:
                 break                    # not a whole piece left
             if limit is not None and pieces >= limit:
-                break
-            if limit is None and max(arrays[t][0].size - taken[t]
-                                     for t in topics) <= drain_to:
                 break
             cut = logs_sorted[min(k, order.size - 1)]
             for topic in topics:         # its messages up to `cut`

@@ -155,8 +155,7 @@ def build() -> list:
     integrator.recording = conditioner.recording = recording
     # What start-up made (modules, rclpy, numpy, scipy: most of the tracked objects)
     # stays: out of the collector's way, a full collection mid-stream took 35-60 ms
-    # (a live stream's latency), now a few ms.
-    gc.collect()
+    # (a live stream's latency); after the freeze it scans only what the stream made.
     gc.freeze()
     return [integrator, conditioner]
 

@@ -19,7 +19,10 @@ deserialised messages, one core call and one publish per sample and topic).
 
 Latencies come from the nodes' traces (ROLLOVER_KINEMATICS_TRACE_DIR: wall time of each
 sample stamp where it is published / received; one host, one clock); replay runs are not
-traced. CPU and RSS per process: bench/graphrun.py (os.wait4, /proc VmHWM). Every graph
+traced. With them, the share of the streaming each process's main thread spent running
+and waiting on a run queue (/proc schedstat): a pipeline that is never idle and waits a
+large share is starved by the machine's other load, whatever its own stalls. CPU and RSS
+per process: bench/graphrun.py (os.wait4, /proc VmHWM). Every graph
 uses the loopback-only Fast DDS profile and a private ROS_DOMAIN_ID; everything is
 bounded in time and child processes are stopped (SIGINT, SIGTERM, SIGKILL). Figures,
 never assertions; the machine's load is printed with them.
@@ -113,6 +116,37 @@ def downstream_recorder(out: Path) -> dict[str, list[str]]:
                              '-p', 'log_time:=receive', '-p', 'overwrite:=true']}
 
 
+class SchedWatch:
+    """Samples each process's main thread's /proc schedstat (CPU time, time waiting on a
+    run queue) while the graph runs: how much of the streaming its main threads spent
+    waiting for a CPU (contention with the machine's other load)."""
+
+    def __init__(self) -> None:
+        self.samples: dict[str, list[tuple[int, int, int]]] = {}
+
+    def __call__(self, procs) -> None:
+        for name, proc in procs.items():
+            if proc.returncode is None:
+                try:
+                    cpu, wait = Path(f'/proc/{proc.pid}/task/{proc.pid}/schedstat'
+                                     ).read_text().split()[:2]
+                except (OSError, ValueError):
+                    continue
+                self.samples.setdefault(name, []).append((time.time_ns(), int(cpu),
+                                                          int(wait)))
+
+    def shares(self, start_ns: int, end_ns: int) -> dict[str, dict[str, float]]:
+        """{process: {cpu, wait}} as fractions of the wall time between start and end."""
+        out = {}
+        for name, samples in self.samples.items():
+            x = np.array([s for s in samples if start_ns <= s[0] <= end_ns], np.int64)
+            if len(x) >= 2 and x[-1, 0] > x[0, 0]:
+                wall = x[-1, 0] - x[0, 0]
+                out[name] = {'cpu': (x[-1, 1] - x[0, 1]) / wall,
+                             'wait': (x[-1, 2] - x[0, 2]) / wall}
+        return out
+
+
 def run_live(bag: Path, work: Path, layout: str, seconds: float) -> dict:
     """(a): rate 1.0, causal, 1 kHz live topics; latency from the nodes' traces."""
     from rollover_kinematics.graph.runner import child_env
@@ -123,13 +157,17 @@ def run_live(bag: Path, work: Path, layout: str, seconds: float) -> dict:
     env = child_env()
     env[TRACE_ENV] = str(traces)
     extra = downstream_recorder(work / f'downstream_{tag}') if layout == 'composed' else None
+    sched = SchedWatch()
     r = graphrun.run_graph_measured(bag, out, layout, rate=1.0, filter_mode='causal',
                                     publish_rate=1000.0, timeout_s=seconds * 4 + 120, env=env,
-                                    log_dir=traces, extra_nodes=extra)
+                                    log_dir=traces, extra_nodes=extra, on_poll=sched)
     if r['error']:
         return r
     tr = load_traces(traces)
     sent = tr['bag_player']['sent']
+    # from 0.5 s after the first sample to the last: the streaming, start-up excluded
+    r['main_thread_share'] = sched.shares(int(sent[1].min()) + 500_000_000,
+                                          int(sent[1].max()))
     odom = tr['bag_recorder'].get('received:/rollover/odometry')
     lat = {'end_to_end': latency(sent, odom)}
     # Steady state: after the bias window (its samples wait for the window to close) and
@@ -458,6 +496,11 @@ def print_live(title: str, r: dict) -> None:
     for stage, s in (r.get('latency_ms') or {}).items():
         print(f'   latency {stage:26s} p50 {s["p50"]:8.2f} ms  p99 {s["p99"]:8.2f} ms  '
               f'max {s["max"]:8.2f} ms  (n={s["n"]})')
+    shares = r.get('main_thread_share') or {}
+    if shares:
+        print('   main threads while streaming, of the wall time (running / waiting for a '
+              'CPU): ' + ', '.join(f'{name} {v["cpu"]:.0%} / {v["wait"]:.0%}'
+                                   for name, v in shares.items()))
 
 
 def print_replay(r: dict, samples: int) -> None:

@@ -252,7 +252,7 @@ class Recording:
         """/tf for these odometry messages (unless not `tf_now`: then with each piece of
         odometry handed over); /tf_static and /rollover/vehicle with the stream's first
         (module text)."""
-        if not self.statics_written:
+        if not self.statics_written and self.viewer is not None:
             self.statics_written = True
             for item in visual.static_topics(self.viewer, int(stamps[0]), outputs.WORLD_FRAME,
                                              outputs.BASE_FRAME):
@@ -329,7 +329,8 @@ class Recording:
                     if self.viewer is not None and topic == outputs.ODOMETRY_TOPIC:
                         self._to_writer_tf(log[a:b], rows[a:b])
             try:
-                self.writer.flush()
+                if self.writer is not None:
+                    self.writer.flush()
             except OSError as error:
                 raise self._fail(error) from None
             pieces += 1
@@ -353,10 +354,11 @@ class Recording:
     def _to_writer(self, topic: str, log: np.ndarray, payloads) -> None:
         try:
             self.open()
-            if topic not in self.writer.topics:
-                self.writer.add_topic(topic, self.topics[topic],
-                                      offered_qos_profiles=self.qos(topic))
-            self.writer.write_batch(topic, log, payloads)
+            writer = self.writer
+            assert writer is not None                 # open() made it
+            if topic not in writer.topics:
+                writer.add_topic(topic, self.topics[topic], offered_qos_profiles=self.qos(topic))
+            writer.write_batch(topic, log, payloads)
         except OSError as error:
             raise self._fail(error) from None
 

@@ -564,7 +564,7 @@ def test_read_fields_equals_decoding_the_whole_topic(
     np.testing.assert_array_equal(read_imu_values(tmp_path / 'late').values, values.values)
     original = bagmod.topic_chunks
     monkeypatch.setattr(bagmod, 'topic_chunks',
-                        lambda *a: original(*a)._replace(count=7))
+                        lambda *a: original(*a)._replace(n_messages=7))
     np.testing.assert_array_equal(read_imu_values(bags[1]).values, values.values)
 
 

@@ -80,14 +80,14 @@ def test_a_truth_shorter_than_the_record_says_which_span_it_covers(bags, tmp_pat
         log, payloads, _ = read_topic_raw(sim, topic)
         topics.append(TopicArrays(topic, msgtype, log[:6001],
                                   CdrBlock.from_messages(payloads[:6001])))
-    write_rosbag2_mcap(tmp_path / 'short', topics)            # 0 to 0.6 s of a 1.5 s record
+    write_rosbag2_mcap(tmp_path / 'short', topics)            # 0 to 0.6 s of a 1 s record
     series = read_results(rec)
     rows = dict(summary_rows(series, _truth_series(series, tmp_path / 'short'), 9.80665))
     assert "max error over the truth's 0 to 0.6 s" in rows and 'max error, whole record' \
         not in rows
-    assert not any(label.startswith('max error up to t = 1.0') for label in rows)
     whole = dict(summary_rows(series, _truth_series(series, sim), 9.80665))
-    assert 'max error, whole record' in whole and 'max error up to t = 1.0 s' in whole
+    assert 'max error, whole record' in whole        # the session bag: 1 s, truth throughout
+    assert not any(label.startswith('max error over the truth') for label in whole)
 
 
 @pytest.mark.slow

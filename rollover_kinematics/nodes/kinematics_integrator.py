@@ -30,7 +30,8 @@ from rollover_kinematics.errors import NodeError, RolloverError
 from rollover_kinematics.io import cdr, outputs
 from rollover_kinematics.io.recording import OutputSink
 from rollover_kinematics.nodes.node_main import run_main
-from rollover_kinematics.nodes.node_params import Param, reconstruction_param_specs
+from rollover_kinematics.nodes.node_params import (PROCESSING_PARAMS, Param,
+                                                  reconstruction_param_specs)
 from rollover_kinematics.nodes.publishing import (
     Outbox,
     PolledSubscription,
@@ -55,18 +56,7 @@ PARAMS = reconstruction_param_specs() + [
                                  'stamps of the first conditioned samples)'),
     Param('publish_rate_hz', 0.0, 'publish every k-th result, k = sample rate / this '
                                   '(0 = every sample, as when recording); CLI --publish-rate'),
-    Param('live_pace', 0.0, 'live streams: publish no faster than this many seconds of '
-                            'stamps per second of wall time, so that a backlog (the bias '
-                            "window's results, a stall) is spread over time for shallow "
-                            'keep-last readers (0 = as fast as flow control allows; run '
-                            'sets 1.5 x --rate when --rate > 0)'),
-    Param('batch_size', 2000, 'take and process at most this many samples per 2 ms tick'),
-    Param('max_in_flight', 3000, 'at most this many output samples sent and not yet taken '
-                                 'downstream (< the data depth, 4000): the rest waits; no '
-                                 'input is taken while more than half are in flight'),
-    Param('gap_limit_s', 0.0, 'report stamp steps longer than this as gaps (0 = 1.5 x the '
-                              'median step)'),
-]
+] + PROCESSING_PARAMS
 
 
 class KinematicsIntegratorNode(StreamNode):

@@ -45,6 +45,22 @@ COMMON_PARAMS = [
 ]
 
 
+#: the conditioner's and the integrator's stream processing (imu_pipeline declares them once)
+PROCESSING_PARAMS = [
+    Param('live_pace', 0.0, 'live streams: publish no faster than this many seconds of '
+                            'stamps per second of wall time, so that a backlog (the bias '
+                            "window's results, a stall) is spread over time for shallow "
+                            'keep-last readers (0 = as fast as flow control allows; run '
+                            'sets 1.5 x --rate when --rate > 0)'),
+    Param('batch_size', 2000, 'take and process at most this many samples per 2 ms tick'),
+    Param('max_in_flight', 3000, 'at most this many output samples sent and not yet taken '
+                                 'downstream (< the data depth, 4000): the rest waits; no '
+                                 'input is taken while more than half are in flight'),
+    Param('gap_limit_s', 0.0, 'report stamp steps longer than this as gaps (0 = 1.5 x the '
+                              'median step)'),
+]
+
+
 def with_common(specs: Sequence[Param]) -> list[Param]:
     """`specs` and the `COMMON_PARAMS` they do not declare themselves."""
     own = {p.name for p in specs}

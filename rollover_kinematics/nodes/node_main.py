@@ -153,6 +153,10 @@ def _spin(prog: str, nodes: list, stopped: list[int], keep: list,
             executor.add_node(node)
         while rclpy.ok() and not stopped and not all(node.done for node in nodes):
             executor.spin_once(timeout_sec=0.1)
+            for node in nodes:          # a stalled tick timer (StreamNode.watchdog)
+                watchdog = getattr(node, 'watchdog', None)
+                if watchdog is not None and not node.done:
+                    watchdog()
             if orphaned():              # `run` is gone (and PDEATHSIG did not come)
                 print(f'[WARN] {prog}: its parent (run) is gone: stopping', file=sys.stderr,
                       flush=True)

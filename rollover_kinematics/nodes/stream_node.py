@@ -64,6 +64,7 @@ FIRST_REPORT_S = 5.0         # a matched subscriber's first progress report is w
 SILENT_WARN_S = 5.0          # warn of a consumer that has taken nothing for this long
 CONSUMER_CHECK_S = 0.5       # how often the consumers' subscriptions are looked up
 END_GRACE_S = 5.0            # a consumer that took everything: its end of stream awaited
+TICK_STALL_S = 1.0           # a tick timer silent this long is run from the spin loop
 PUBLISHER_GONE_S = 1.0       # an input without publishers this long (no end of stream)
 UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'   # what the graph says before a node's name is known
 
@@ -121,6 +122,10 @@ class StreamNode(Node):
         self.trace = Trace(self.get_name())
         self.tracing = self.trace.path is not None
         self.timer = None
+        self._tick_callback: Callable[[], None] = lambda: None
+        self._tick_period_s = 1.0
+        self._last_tick_t: float | None = None
+        self._stall_warned = False
         # end of stream
         self._eos_pub = self.create_publisher(DiagnosticStatus, EOS_TOPIC, latched_qos())
         self.eos_expected: dict[str, int] = {}
@@ -176,7 +181,34 @@ class StreamNode(Node):
     # ------------------------------------------------------------------ ticking
     def start_timer(self, period_s: float, callback: Callable[[], None]) -> None:
         """Call `callback` every `period_s` on the steady clock (`steady_timer`)."""
-        self.timer = steady_timer(self, period_s, callback)
+        self._tick_callback, self._tick_period_s = callback, period_s
+        self._last_tick_t = None          # measured from the first watchdog call (spinning)
+
+        def tick() -> None:
+            self._last_tick_t = time.monotonic()
+            callback()
+        self.timer = steady_timer(self, period_s, tick)
+
+    def watchdog(self) -> None:
+        """Called by the spin loop (node_main) between executor rounds: a tick timer
+        that has not fired for TICK_STALL_S (seen once in the suite: a recorder that had
+        taken its whole stream sat idle in the EventsExecutor and never ended it) is
+        run from here, with a warning, so that a stream always ends."""
+        timer = self.timer
+        if timer is None or self.done or timer.is_canceled():
+            return
+        now = time.monotonic()
+        if self._last_tick_t is None:
+            self._last_tick_t = now
+        if now - self._last_tick_t < max(TICK_STALL_S, 50 * self._tick_period_s):
+            return
+        if not self._stall_warned:
+            self._stall_warned = True
+            self.get_logger().warning(f'its {self._tick_period_s * 1000:g} ms timer has not '
+                                      f'fired for {now - self._last_tick_t:.1f} s: ticking '
+                                      'from the spin loop')
+        self._last_tick_t = now
+        self._tick_callback()
 
     def stop(self) -> None:
         """This node is done: `run_main` stops spinning it (once every node is done).

@@ -76,9 +76,12 @@ def move_orphaned_output() -> None:
         shutil.rmtree(aside, ignore_errors=True)
     try:
         recorded.rename(aside)
+        staging.rmdir()
+    except OSError:
+        return
+    try:                    # run's pipe may be gone: the note is all that can fail here
         print(f'[WARN] run is gone: incomplete output moved to {aside}', file=sys.stderr,
               flush=True)
-        staging.rmdir()
     except OSError:
         pass
 
@@ -158,6 +161,7 @@ def _spin(prog: str, nodes: list, stopped: list[int], keep: list,
                 if watchdog is not None and not node.done:
                     watchdog()
             if orphaned():              # `run` is gone (and PDEATHSIG did not come)
+                _detach_output()        # its pipe is gone: a print would raise EPIPE
                 print(f'[WARN] {prog}: its parent (run) is gone: stopping', file=sys.stderr,
                       flush=True)
                 stopped.append(int(signal.SIGTERM))
@@ -262,11 +266,13 @@ def run_main(prog: str, description: str, specs: Sequence[Param],
         _quiet_signals(on_signal)   # on the way out: a late SIGINT must not change the code
         if orphaned():
             _detach_output()
-        code = _close(prog, nodes, code, failures)
-        rclpy.try_shutdown()
-        executors.clear()           # now that the nodes are destroyed
-        _quiet_signals(on_signal)   # rclpy's shutdown restores the handlers it replaced
-        move_orphaned_output()
+        try:
+            code = _close(prog, nodes, code, failures)
+            rclpy.try_shutdown()
+            executors.clear()           # now that the nodes are destroyed
+            _quiet_signals(on_signal)   # rclpy's shutdown restores the handlers it replaced
+        finally:                        # whatever failed above: the bag goes where run says
+            move_orphaned_output()
     return code
 
 

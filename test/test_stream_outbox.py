@@ -64,6 +64,16 @@ def test_a_paced_outbox_spreads_a_backlog_and_lets_the_live_edge_through():
     now[0] += 1000 * ms
     box.put([np.zeros((100, 4), np.uint8)], (400 + np.arange(100)) * ms)
     assert len(box.send(10_000)) <= 2
+    while box:
+        now[0] += 2 * ms
+        box.send(10_000)
+    # the next stream (a node left running) starts at lower stamps: its bias-window
+    # backlog is paced too (it went out at once: the edge was the last stream's)
+    now[0] += 2 * ms
+    box.put([np.zeros((300, 4), np.uint8)], np.arange(300) * ms)
+    assert box.send(10_000).tolist() == [0]
+    now[0] += 2 * ms
+    assert len(box.send(10_000)) <= 3
     # unpaced (replay): everything the room allows
     plain = Outbox([got.append])
     plain.put([np.zeros((300, 4), np.uint8)], stamps)

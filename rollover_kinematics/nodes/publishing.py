@@ -143,8 +143,8 @@ class Outbox:
             return None
         now = self.clock()
         head = float(self.queue[0][1][self.pos])
-        if self.edge is None:
-            self.edge = head
+        if self.edge is None or (self.caught_up and head < self.edge):
+            self.edge = head    # the first row, or a new stream whose stamps start lower
         else:    # after an idle spell at most PACE_CREDIT_NS of wall time counts
             elapsed = now - self.t_edge
             self.edge += (min(elapsed, PACE_CREDIT_NS) if self.caught_up else elapsed) * self.pace

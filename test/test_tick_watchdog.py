@@ -9,7 +9,7 @@ rclpy = pytest.importorskip('rclpy')
 from rclpy.context import Context  # noqa: E402
 
 from rollover_kinematics.graph.runner import child_env  # noqa: E402
-from rollover_kinematics.nodes import stream_node  # noqa: E402
+from rollover_kinematics.nodes import stream_node, ticking  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -33,18 +33,18 @@ def test_a_stalled_tick_timer_is_run_from_the_spin_loop(monkeypatch):
         node.destroy_timer(node.timer)
         node.timer = _SilentTimer()
         clock = [1000.0]
-        monkeypatch.setattr(stream_node.time, 'monotonic', lambda: clock[0])
+        monkeypatch.setattr(ticking.time, 'monotonic', lambda: clock[0])
         node.watchdog()                          # the first call: the stall counts from here
-        clock[0] += stream_node.TICK_STALL_S / 2
+        clock[0] += ticking.TICK_STALL_S / 2
         node.watchdog()
         assert ticks == []                       # not yet stalled
-        clock[0] += stream_node.TICK_STALL_S
+        clock[0] += ticking.TICK_STALL_S
         node.watchdog()
-        assert ticks == [1] and node._stall_warned
+        assert ticks == [1] and node.tick_watch.warned
         node.watchdog()                          # again only after another stall period
         assert ticks == [1]
         node.done = True
-        clock[0] += 10 * stream_node.TICK_STALL_S
+        clock[0] += 10 * ticking.TICK_STALL_S
         node.watchdog()                          # a node that is done is left alone
         assert ticks == [1]
         node.destroy_node()

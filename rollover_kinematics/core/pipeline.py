@@ -513,21 +513,16 @@ class Conditioner:
         params = self.params
         check_cfc_rate(params.accel_cfc, rate_hz)
         check_cfc_rate(params.gyro_cfc, rate_hz)
-        lag_samples = self._lag_samples
-        if self._lag_s is not None:
-            lag_samples = int(round(self._lag_s * rate_hz))
-        gyro: ZeroPhaseCfcStream | CausalCfcFilter
-        accel: ZeroPhaseCfcStream | CausalCfcFilter
+        lag_samples = (self._lag_samples if self._lag_s is None
+                       else int(round(self._lag_s * rate_hz)))
         if self.filter_mode == 'zero_phase':
-            zp_gyro = ZeroPhaseCfcStream(params.gyro_cfc, rate_hz, 3, lag_samples)
-            zp_accel = ZeroPhaseCfcStream(params.accel_cfc, rate_hz, 3, lag_samples)
-            zp_gyro.lag_samples = zp_accel.lag_samples = max(zp_gyro.lag_samples,
-                                                             zp_accel.lag_samples)
-            gyro, accel = zp_gyro, zp_accel
+            gyro = ZeroPhaseCfcStream(params.gyro_cfc, rate_hz, 3, lag_samples)
+            accel = ZeroPhaseCfcStream(params.accel_cfc, rate_hz, 3, lag_samples)
+            gyro.lag_samples = accel.lag_samples = max(gyro.lag_samples, accel.lag_samples)
+            self._gyro_filter, self._accel_filter = gyro, accel
         else:
-            gyro = CausalCfcFilter(params.gyro_cfc, rate_hz, 3)
-            accel = CausalCfcFilter(params.accel_cfc, rate_hz, 3)
-        self._gyro_filter, self._accel_filter = gyro, accel
+            self._gyro_filter = CausalCfcFilter(params.gyro_cfc, rate_hz, 3)
+            self._accel_filter = CausalCfcFilter(params.accel_cfc, rate_hz, 3)
         self.rate_hz = rate_hz
 
     @property

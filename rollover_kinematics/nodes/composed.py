@@ -39,7 +39,8 @@ from rollover_kinematics.nodes.kinematics_integrator import KinematicsIntegrator
 from rollover_kinematics.nodes.node_main import run_main
 from rollover_kinematics.nodes.node_params import Param
 from rollover_kinematics.nodes.qos import offered_profiles
-from rollover_kinematics.nodes.stream_node import TICK_PERIOD_S, steady_timer
+from rollover_kinematics.nodes.stream_node import TICK_PERIOD_S
+from rollover_kinematics.nodes.ticking import steady_timer
 
 NAME = 'imu_pipeline'
 

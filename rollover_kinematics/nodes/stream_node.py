@@ -54,6 +54,7 @@ from rollover_kinematics.core.params import ReconstructionParams
 from rollover_kinematics.nodes import node_params
 from rollover_kinematics.nodes.node_params import Param
 from rollover_kinematics.nodes.qos import latched_qos
+from rollover_kinematics.nodes.ticking import TickWatch, steady_timer
 from rollover_kinematics.nodes.stream_stats import StreamStats, Trace
 
 EOS_TOPIC = '/rollover/end_of_stream'
@@ -64,33 +65,8 @@ FIRST_REPORT_S = 5.0         # a matched subscriber's first progress report is w
 SILENT_WARN_S = 5.0          # warn of a consumer that has taken nothing for this long
 CONSUMER_CHECK_S = 0.5       # how often the consumers' subscriptions are looked up
 END_GRACE_S = 5.0            # a consumer that took everything: its end of stream awaited
-TICK_STALL_S = 1.0           # a tick timer silent this long is run from the spin loop
 PUBLISHER_GONE_S = 1.0       # an input without publishers this long (no end of stream)
 UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'   # what the graph says before a node's name is known
-
-
-def steady_timer(node: Node, period_s: float, callback: Callable[[], None]):
-    """A node timer on the steady clock.
-
-    A node's own clock follows /clock when use_sim_time is true (e.g. set for every node
-    by a `/**` parameter file): its timers would then not fire before the first /clock
-    message, which the player only publishes once the graph has started: a deadlock.
-    The stream nodes pace themselves on wall time, so their timers use this.
-    """
-    import rclpy
-    from rclpy.clock import Clock, ClockType
-
-    def tick() -> None:
-        # SIGINT/SIGTERM (or run stopping the graph) shut the context down between ticks:
-        # then publishing fails; that is the way out, not an error to print a traceback for
-        if not rclpy.ok(context=node.context):
-            return
-        try:
-            callback()
-        except Exception:
-            if rclpy.ok(context=node.context):
-                raise
-    return node.create_timer(period_s, tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
 class StreamNode(Node):
@@ -122,10 +98,7 @@ class StreamNode(Node):
         self.trace = Trace(self.get_name())
         self.tracing = self.trace.path is not None
         self.timer = None
-        self._tick_callback: Callable[[], None] = lambda: None
-        self._tick_period_s = 1.0
-        self._last_tick_t: float | None = None
-        self._stall_warned = False
+        self.tick_watch: TickWatch | None = None
         # end of stream
         self._eos_pub = self.create_publisher(DiagnosticStatus, EOS_TOPIC, latched_qos())
         self.eos_expected: dict[str, int] = {}
@@ -180,35 +153,17 @@ class StreamNode(Node):
 
     # ------------------------------------------------------------------ ticking
     def start_timer(self, period_s: float, callback: Callable[[], None]) -> None:
-        """Call `callback` every `period_s` on the steady clock (`steady_timer`)."""
-        self._tick_callback, self._tick_period_s = callback, period_s
-        self._last_tick_t = None          # measured from the first watchdog call (spinning)
-
-        def tick() -> None:
-            self._last_tick_t = time.monotonic()
-            callback()
-        self.timer = steady_timer(self, period_s, tick)
+        """Call `callback` every `period_s` on the steady clock (`steady_timer`), watched
+        by `watchdog`."""
+        self.tick_watch = TickWatch(callback, period_s)
+        self.timer = steady_timer(self, period_s, self.tick_watch.tick)
 
     def watchdog(self) -> None:
-        """Called by the spin loop (node_main) between executor rounds: a tick timer
-        that has not fired for TICK_STALL_S (seen once in the suite: a recorder that had
-        taken its whole stream sat idle in the EventsExecutor and never ended it) is
-        run from here, with a warning, so that a stream always ends."""
-        timer = self.timer
-        if timer is None or self.done or timer.is_canceled():
-            return
-        now = time.monotonic()
-        if self._last_tick_t is None:
-            self._last_tick_t = now
-        if now - self._last_tick_t < max(TICK_STALL_S, 50 * self._tick_period_s):
-            return
-        if not self._stall_warned:
-            self._stall_warned = True
-            self.get_logger().warning(f'its {self._tick_period_s * 1000:g} ms timer has not '
-                                      f'fired for {now - self._last_tick_t:.1f} s: ticking '
-                                      'from the spin loop')
-        self._last_tick_t = now
-        self._tick_callback()
+        """Called by the spin loop (node_main) between executor rounds: a tick timer that
+        has stalled is run from here, with a warning (ticking.TickWatch)."""
+        if self.tick_watch is not None and self.timer is not None and not self.done \
+                and not self.timer.is_canceled():
+            self.tick_watch.check(self.get_logger().warning)
 
     def stop(self) -> None:
         """This node is done: `run_main` stops spinning it (once every node is done).

@@ -36,12 +36,18 @@ from rollover_kinematics.core import quaternion as quat  # noqa: E402
 from rollover_kinematics.core.causal import causal_delays, dc_group_delay_samples  # noqa: E402
 from rollover_kinematics.core.cfc import cfc_coefficients  # noqa: E402
 from rollover_kinematics.core.constants import DEFAULT_STAMP_BASE_NS  # noqa: E402
-from rollover_kinematics.core.pipeline import (Conditioner, ImuSamples,  # noqa: E402
-                                               KinematicsStream, reconstruct)
+from rollover_kinematics.core.pipeline import Conditioner, ImuSamples, KinematicsStream  # noqa: E402
 from rollover_kinematics.core.points import relative_acceleration_base  # noqa: E402
+from rollover_kinematics.core.record import reconstruct  # noqa: E402
 from rollover_kinematics.io.params import default_config_path, load_params  # noqa: E402
-from rollover_kinematics.sim import (DollyScenario, SensorNoise, add_sensor_noise,  # noqa: E402
-                                     dolly_truth_at, impact_times_s, simulate_dolly)
+from rollover_kinematics.sim import (  # noqa: E402
+    DollyScenario,
+    SensorNoise,
+    add_sensor_noise,
+    dolly_truth_at,
+    impact_times_s,
+    simulate_dolly,
+)
 
 RATE = 10_000.0
 LEVER_ARM = (0.8, -0.4, 0.3)

@@ -31,7 +31,8 @@ from rollover_kinematics.core.constants import DEFAULT_STAMP_BASE_NS  # noqa: E4
 from rollover_kinematics.core import quaternion as quat  # noqa: E402
 from rollover_kinematics.core.attitude import integrate_orientation  # noqa: E402
 from rollover_kinematics.core.params import ReconstructionParams  # noqa: E402
-from rollover_kinematics.core.pipeline import ImuSamples, reconstruct  # noqa: E402
+from rollover_kinematics.core.pipeline import ImuSamples  # noqa: E402
+from rollover_kinematics.core.record import reconstruct  # noqa: E402
 from rollover_kinematics.core.reference import rk4_loop  # noqa: E402
 from rollover_kinematics.sim import simulate_dolly  # noqa: E402
 

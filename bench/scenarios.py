@@ -1,5 +1,5 @@
 """The five simulated scenarios (sim.scenarios, 10 kHz, default lengths) through
-core.pipeline.reconstruct with their own parameters, with and without `end_condition: rest`.
+core.record.reconstruct with their own parameters, with and without `end_condition: rest`.
 
 Prints two markdown tables: the kinematics (from the exact truth) with the clean-record
 errors, and the realistic-record errors (sim.noise.SensorNoise(), seeds 0..2 unless given,
@@ -25,7 +25,8 @@ sys.path.insert(0, str(REPO))
 
 from rollover_kinematics.core import quaternion as quat  # noqa: E402
 from rollover_kinematics.core.constants import DEFAULT_STAMP_BASE_NS  # noqa: E402
-from rollover_kinematics.core.pipeline import ImuSamples, reconstruct  # noqa: E402
+from rollover_kinematics.core.pipeline import ImuSamples  # noqa: E402
+from rollover_kinematics.core.record import reconstruct  # noqa: E402
 from rollover_kinematics.io.params import params_from_mapping  # noqa: E402
 from rollover_kinematics.sim import scenarios as registry  # noqa: E402
 from rollover_kinematics.sim.noise import SensorNoise, add_sensor_noise  # noqa: E402

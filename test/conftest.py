@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from rollover_kinematics.core.constants import DEFAULT_STAMP_BASE_NS
-from rollover_kinematics.core.pipeline import ImuSamples, reconstruct
+from rollover_kinematics.core.pipeline import ImuSamples
+from rollover_kinematics.core.record import reconstruct
 from rollover_kinematics.io.params import default_config_path, load_params
 from rollover_kinematics.sim import DollyScenario, simulate_dolly
 

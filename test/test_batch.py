@@ -3,7 +3,7 @@
 Bit for bit: the carried integrals, the end condition's corrections, the end window's
 attitude check and the validation accelerometer against their whole-record functions; the
 reconstruction in one chunk against the default chunks. Within 1e-9 of each field's range:
-`core.pipeline.reconstruct` and the bag the `reconstruct` command writes chunk by chunk
+`core.record.reconstruct` and the bag the `reconstruct` command writes chunk by chunk
 against `whole_record`, the reconstruction of before the chunks (the whole-record functions
 over whole arrays). Chunking the integration itself changes rounding only.
 """
@@ -15,13 +15,14 @@ import pytest
 
 from rollover_kinematics.commands.reconstruct import reconstruct_bag
 from rollover_kinematics.commands.simulate import simulate_bag
-from rollover_kinematics.core import batch, pipeline
+from rollover_kinematics.core import batch, pipeline, record
 from rollover_kinematics.core import quaternion as quat
 from rollover_kinematics.core.constants import DEFAULT_STAMP_BASE_NS
 from rollover_kinematics.core.drift import EndCorrection, correct_drift
 from rollover_kinematics.core.navigation import trapezoid_integral
 from rollover_kinematics.core.params import point_positions
-from rollover_kinematics.core.pipeline import ImuSamples, Kinematics, reconstruct
+from rollover_kinematics.core.pipeline import ImuSamples, Kinematics
+from rollover_kinematics.core.record import reconstruct
 from rollover_kinematics.core.points import (
     PointKinematics,
     point_kinematics,
@@ -152,7 +153,7 @@ def test_chunking_the_integration_changes_rounding_only(dolly, monkeypatch):
     rounding."""
     samples, params, _ = dolly
     chunked = reconstruct(samples, params)
-    monkeypatch.setattr(pipeline, 'SWEEP_SAMPLES', 10**9)
+    monkeypatch.setattr(record, 'SWEEP_SAMPLES', 10**9)
     whole = reconstruct(samples, params)
     for name in ('stamps_ns', 'gyro', 'accel'):
         np.testing.assert_array_equal(getattr(chunked.conditioned, name),
@@ -187,7 +188,7 @@ def whole_record(samples, params, second) -> WholeRecord:
     end_condition rest with a detected end window): conditioning, one KinematicsStream over
     the whole record, the end window's check, correct_drift, the rotation back to base_link,
     the body points and the validation accelerometer, each over whole arrays."""
-    conditioned, offsets = pipeline.condition(samples, params)
+    conditioned, offsets = record.condition(samples, params)
     stream = pipeline.KinematicsStream(params, offsets.q_world_base0, samples.stamps_ns[0])
     parts = [c for c in (stream.push(conditioned), stream.finish()) if c is not None]
     kin = Kinematics(*(np.concatenate(f) for f in zip(*(c.kinematics for c in parts))))

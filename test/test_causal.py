@@ -14,18 +14,33 @@ import scipy.signal
 
 from rollover_kinematics.core import quaternion as quat
 from rollover_kinematics.core.attitude import AttitudeIntegrator
-from rollover_kinematics.core.causal import (ALIGNMENTS, History, causal_delays,
-                                             dc_group_delay_samples)
+from rollover_kinematics.core.causal import (
+    ALIGNMENTS,
+    History,
+    causal_delays,
+    dc_group_delay_samples,
+)
 from rollover_kinematics.core.cfc import CausalCfcFilter, biquad_run, cfc_coefficients
 from rollover_kinematics.core.navigation import TrapezoidIntegrator, remove_gravity
 from rollover_kinematics.core.params import ReconstructionParams
-from rollover_kinematics.core.pipeline import (Conditioner, ImuSamples, KinematicsStream,
-                                               reconstruct, stamps_to_seconds)
+from rollover_kinematics.core.pipeline import (
+    Conditioner,
+    ImuSamples,
+    KinematicsStream,
+    stamps_to_seconds,
+)
 from rollover_kinematics.core.points import relative_acceleration_base
+from rollover_kinematics.core.record import reconstruct
 from rollover_kinematics.errors import ParamError
 from rollover_kinematics.io.params import default_config_path, load_params
-from rollover_kinematics.sim import (DollyScenario, SensorNoise, add_sensor_noise,
-                                     dolly_truth_at, impact_times_s, simulate_dolly)
+from rollover_kinematics.sim import (
+    DollyScenario,
+    SensorNoise,
+    add_sensor_noise,
+    dolly_truth_at,
+    impact_times_s,
+    simulate_dolly,
+)
 
 RATE = 10_000.0
 STAMP0 = 5_000_000_000

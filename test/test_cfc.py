@@ -63,6 +63,24 @@ def test_filter_equals_lfilter_reference_everywhere(cls, rate):
                                rtol=0, atol=1e-11 * np.ptp(x))
 
 
+@pytest.mark.parametrize('block', [1, 7, 150, 4096, 1 << 20])
+def test_filter_in_blocks_equals_the_reference_whatever_the_block(block):
+    """Both passes run block by block with the state carried (memory: the result and a
+    block): the same recurrence as one run, so equal to scipy's lfilter over the whole
+    padded record to rounding, per column, for blocks shorter than the end padding too."""
+    rng = np.random.default_rng(block)
+    x = np.cumsum(rng.normal(size=(3001, 3)), axis=0) + [0.0, 50.0, -9.81]
+    ours = cfc.cfc_filter(x, 60, 10_000, block=block)
+    for j in range(3):
+        np.testing.assert_allclose(ours[:, j], reference_iso6487(x[:, j], 60, 10_000),
+                                   rtol=0, atol=1e-11 * np.ptp(x[:, j]))
+    np.testing.assert_allclose(ours, cfc.cfc_filter(x, 60, 10_000), rtol=0,
+                               atol=1e-12 * np.ptp(x))
+    for j in range(3):      # a channel filtered alone (the batch command's way): bit for bit
+        np.testing.assert_array_equal(cfc.cfc_filter(x[:, j], 60, 10_000, block=block),
+                                      ours[:, j])
+
+
 @pytest.mark.parametrize('cls', [60, 180, 600, 1000])
 def test_interior_matches_pyavia_j211_4pole(cls):
     """pyavia starts each pass by copying two samples; away from the ends we agree to 1e-9."""

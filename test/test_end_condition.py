@@ -17,7 +17,8 @@ import pytest
 from rollover_kinematics.core.constants import DEFAULT_STAMP_BASE_NS
 from rollover_kinematics.core.drift import MAX_PLAUSIBLE_BIAS_M_S2, correct_drift
 from rollover_kinematics.core.offsets import Offsets
-from rollover_kinematics.core.pipeline import ImuSamples, reconstruct
+from rollover_kinematics.core.pipeline import ImuSamples
+from rollover_kinematics.core.record import reconstruct
 from rollover_kinematics.core.rest import EndWindow, detect_end_window
 from rollover_kinematics.errors import DataError
 from rollover_kinematics.io.params import params_from_mapping

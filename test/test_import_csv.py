@@ -7,7 +7,8 @@ from fixtures_import import G, dolly_csv_columns, write_csv
 from rollover_kinematics.core.constants import DEFAULT_STAMP_BASE_NS
 from rollover_kinematics.commands.main import main
 from rollover_kinematics.core import quaternion as quat
-from rollover_kinematics.core.pipeline import ImuSamples, reconstruct
+from rollover_kinematics.core.pipeline import ImuSamples
+from rollover_kinematics.core.record import reconstruct
 from rollover_kinematics.io.importer import (DEFAULT_STAMP_BASE_NS as IMPORT_BASE, ImportDataError,
                                           CsvOptions, Gap, ImportOptions, bridge_gaps,
                                           import_imu, parse_stamp_base)

@@ -18,7 +18,7 @@ from fixtures_import import CODES, G, channel_text, dolly_channels, write_iso_mm
 from rollover_kinematics.commands.main import main
 from rollover_kinematics.commands.reconstruct import reconstruct_bag
 from rollover_kinematics.core import quaternion as quat
-from rollover_kinematics.core.pipeline import reconstruct
+from rollover_kinematics.core.record import reconstruct
 from rollover_kinematics.io.importer import (ImportDataError, ImportOptions, MmeOptions,
                                              import_imu, import_to_bag)
 from rollover_kinematics.io.bag import read_imu

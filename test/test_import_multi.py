@@ -20,7 +20,7 @@ from rollover_kinematics.commands.main import main
 from rollover_kinematics.commands.reconstruct import reconstruct_bag
 from rollover_kinematics.core import quaternion as quat
 from rollover_kinematics.core.constants import DEFAULT_STAMP_BASE_NS
-from rollover_kinematics.core.pipeline import reconstruct
+from rollover_kinematics.core.record import reconstruct
 from rollover_kinematics.core.quality import inspect_and_repair
 from rollover_kinematics.io.bag import read_imu
 from rollover_kinematics.io.importer import CsvOptions, ImportOptions, import_imu

@@ -28,7 +28,7 @@ from conftest import SHARED
 from rollover_kinematics.commands.main import main
 from rollover_kinematics.core import quaternion as quat
 from rollover_kinematics.core.params import ReconstructionParams
-from rollover_kinematics.core.pipeline import reconstruct
+from rollover_kinematics.core.record import reconstruct
 from rollover_kinematics.io.importer import CsvOptions, ImportOptions, import_imu
 from rollover_kinematics.io.bag import read_imu
 

@@ -5,7 +5,8 @@ import pytest
 from rollover_kinematics.core import navigation, offsets
 from rollover_kinematics.core import quaternion as quat
 from rollover_kinematics.core.params import ReconstructionParams
-from rollover_kinematics.core.pipeline import ImuSamples, reconstruct
+from rollover_kinematics.core.pipeline import ImuSamples
+from rollover_kinematics.core.record import reconstruct
 
 G = 9.80665
 RATE = 10_000

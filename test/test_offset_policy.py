@@ -14,7 +14,8 @@ from rollover_kinematics.commands.main import main
 from rollover_kinematics.commands.simulate import simulate_bag
 from rollover_kinematics.core import quaternion as quat
 from rollover_kinematics.core.params import ReconstructionParams
-from rollover_kinematics.core.pipeline import ImuSamples, reconstruct
+from rollover_kinematics.core.pipeline import ImuSamples
+from rollover_kinematics.core.record import reconstruct
 from rollover_kinematics.io.diagnostics import OFFSETS_STATUS, PLAUSIBILITY_STATUS
 from rollover_kinematics.io.mcap_writer import write_rosbag2_mcap
 from rollover_kinematics.io.outputs import imu_topic

@@ -4,13 +4,8 @@ import pytest
 
 from rollover_kinematics.core import quaternion as quat
 from rollover_kinematics.core.params import ReconstructionParams
-from rollover_kinematics.core.pipeline import (
-    Conditioner,
-    ImuSamples,
-    KinematicsIntegrator,
-    condition,
-    reconstruct,
-)
+from rollover_kinematics.core.pipeline import Conditioner, ImuSamples, KinematicsIntegrator
+from rollover_kinematics.core.record import condition, reconstruct
 from rollover_kinematics.errors import CfcError, DataError
 
 RATE = 10_000

@@ -5,7 +5,8 @@ import pytest
 from rollover_kinematics.core import quaternion as quat
 from rollover_kinematics.core.params import ReconstructionParams
 from rollover_kinematics.errors import RolloverError
-from rollover_kinematics.core.pipeline import ImuSamples, reconstruct
+from rollover_kinematics.core.pipeline import ImuSamples
+from rollover_kinematics.core.record import reconstruct
 from rollover_kinematics.core.points import (accel_at_cg, angular_acceleration,
                                              point_kinematics, relative_acceleration_base)
 from rollover_kinematics.sim import simulate_dolly

@@ -5,7 +5,8 @@ import pytest
 from rollover_kinematics.core import quaternion as quat
 from rollover_kinematics.core.offsets import OffsetError
 from rollover_kinematics.core.params import ReconstructionParams
-from rollover_kinematics.core.pipeline import ImuSamples, reconstruct
+from rollover_kinematics.core.pipeline import ImuSamples
+from rollover_kinematics.core.record import reconstruct
 from rollover_kinematics.core.quality import QualityError, inspect_and_repair
 from rollover_kinematics.sim import simulate_dolly
 

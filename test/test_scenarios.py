@@ -1,5 +1,5 @@
 """The five simulated rollover scenarios: registry, parameters, rest windows, published ranges,
-and reconstruction by core.pipeline.reconstruct with each scenario's own parameters at 10 kHz.
+and reconstruction by core.record.reconstruct with each scenario's own parameters at 10 kHz.
 
 Issue targets over the first 3 s: clean record <= 0.001 deg and <= 5 mm; realistic sensor
 errors (sim.noise) <= 0.1 deg and <= 0.1 m. The measured figures are printed (pytest -s).
@@ -14,7 +14,8 @@ from scipy.spatial.transform import Rotation
 
 from rollover_kinematics.core import quaternion as quat
 from rollover_kinematics.core.constants import DEFAULT_STAMP_BASE_NS
-from rollover_kinematics.core.pipeline import ImuSamples, reconstruct
+from rollover_kinematics.core.pipeline import ImuSamples
+from rollover_kinematics.core.record import reconstruct
 from rollover_kinematics.core.summary import Truth, truth_errors
 from rollover_kinematics.errors import ParamError, RolloverError
 from rollover_kinematics.io.params import default_config_path, load_params, params_from_mapping

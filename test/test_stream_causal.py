@@ -18,7 +18,8 @@ pytest.importorskip('rclpy')
 from test_stream_graph import PARAMS, REPO, _odometry, _run
 
 from rollover_kinematics.commands.simulate import simulate_bag
-from rollover_kinematics.core.pipeline import ImuSamples, reconstruct
+from rollover_kinematics.core.pipeline import ImuSamples
+from rollover_kinematics.core.record import reconstruct
 from rollover_kinematics.io.bag import read_imu
 from rollover_kinematics.io.params import load_params
 

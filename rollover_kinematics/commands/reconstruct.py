@@ -1,12 +1,14 @@
 """`rollover-kinematics reconstruct`: the method over a whole IMU bag, outputs to a bag.
 
-Chunk by chunk (core/batch.py): the IMU topic is read into arrays allocated once; the steps
-that need the whole record (quality, offsets, the phaseless J211 filter, the at-rest window)
-run over them; then each pass integrates the conditioned record SWEEP_SAMPLES at a time, and
-the last one encodes and writes every output topic as it goes (Rosbag2McapWriter). Memory:
-the input and the conditioned record and the filter's working arrays, not the results
-(commands/resources.py). Refused before anything is read: a record the machine has not the
-memory for; before anything is written: header stamps before 1970.
+Chunk by chunk (core/batch.py): the IMU topic is read chunk by chunk into one scratch file
+per channel (core/store.ColumnStore in a temporary directory, removed at the end); the
+steps that need the whole record (quality, offsets, the phaseless J211 filter, the at-rest
+window: core/record.prepare_store) read one channel at a time; then each pass integrates
+the conditioned record SWEEP_SAMPLES rows at a time, and the last one encodes and writes
+every output topic as it goes (Rosbag2McapWriter). Memory: the stamps and one channel with
+its filter's work, about 60 bytes a sample, not the record (commands/resources.py).
+Refused before anything is read: a record the machine has not the memory or the scratch
+space for; before anything is written: header stamps before 1970.
 """
 from __future__ import annotations
 
@@ -19,20 +21,27 @@ from typing import NamedTuple
 import numpy as np
 
 from rollover_kinematics.commands.progress import Progress
-from rollover_kinematics.commands.resources import RECONSTRUCT_BYTES_PER_SAMPLE, check_memory
+from rollover_kinematics.commands.resources import (
+    RECONSTRUCT_BYTES_PER_SAMPLE,
+    RECONSTRUCT_SCRATCH_BYTES_PER_SAMPLE,
+    check_memory,
+    scratch_directory,
+)
 from rollover_kinematics.commands.summary import rest_lines
 from rollover_kinematics.core.batch import EndPlan, PointValidationStream, final_chunks, plan_end
 from rollover_kinematics.core.drift import EndCorrection
 from rollover_kinematics.core.offsets import Offsets
 from rollover_kinematics.core.params import ReconstructionParams
-from rollover_kinematics.core.pipeline import Kinematics, Prepared, prepare_record
+from rollover_kinematics.core.pipeline import Kinematics
+from rollover_kinematics.core.store import ColumnStore
+from rollover_kinematics.core.record import Prepared, prepare_store
 from rollover_kinematics.core.plausibility import Finding
 from rollover_kinematics.core.quality import QualityReport
 from rollover_kinematics.core.rest import RestAttitude
 from rollover_kinematics.core.validation import PointValidation
 from rollover_kinematics.errors import BagError, RolloverError, add_context
 from rollover_kinematics.io import cdr, visual
-from rollover_kinematics.io.bag import ImuValues, read_imu_values, topic_chunks
+from rollover_kinematics.io.bag import ImuValues, read_imu_store, topic_chunks
 from rollover_kinematics.io.diagnostics import data_quality_topic
 from rollover_kinematics.io.exporters import kinematics_from_bag
 from rollover_kinematics.io.fsutil import check_output
@@ -109,26 +118,30 @@ def reconstruct_bag(source: Path, out: Path, params_file: Path | None, imu_topic
     if node_values:
         print(f"note: {params_file}: {', '.join(sorted(node_values))} only affect the streaming "
               f'nodes; reconstruct ignores them', file=sys.stderr)
-    check_memory(f'reconstruct {source} {imu_topic}', topic_chunks(source, imu_topic).n_messages,
-                 RECONSTRUCT_BYTES_PER_SAMPLE)
+    samples = topic_chunks(source, imu_topic).n_messages
+    check_memory(f'reconstruct {source} {imu_topic}', samples, RECONSTRUCT_BYTES_PER_SAMPLE)
     record = bag_record('reconstruct', params, source, read_provenance(source))
     progress.advance()
     where = f'{source} {imu_topic}'
-    try:
-        prepared = _prepare(checked_input(read_imu_values(source, imu_topic), source, imu_topic),
-                            params, where, progress)
-        end = plan_end(prepared)
-    except RolloverError as error:
-        raise add_context(error, where) from None
-    progress.advance()
-    if params_file is None:              # once the input is known to be good: one note
-        print(defaults_note(), file=sys.stderr)
-    for line in prepared.quality.lines():
-        print(f'data quality: {where}: {line}', file=sys.stderr)
-    for finding in prepared.findings:
-        print(f'{PROG}: warning: {where}: {finding.message}', file=sys.stderr)
-    validation = second_accelerometer(source, prepared)
-    rest = write_reconstruction(out, prepared, end, validation, record, overwrite)
+    with scratch_directory(f'reconstruct {source} {imu_topic}', samples,
+                           RECONSTRUCT_SCRATCH_BYTES_PER_SAMPLE) as scratch:
+        try:
+            store = ColumnStore(6, scratch, 'imu')
+            found = checked_input(read_imu_store(source, imu_topic, store), source, imu_topic)
+            progress.advance()
+            prepared = prepare_store(found.stamps_ns, store, params, where)
+            end = plan_end(prepared)
+        except RolloverError as error:
+            raise add_context(error, where) from None
+        progress.advance()
+        if params_file is None:              # once the input is known to be good: one note
+            print(defaults_note(), file=sys.stderr)
+        for line in prepared.quality.lines():
+            print(f'data quality: {where}: {line}', file=sys.stderr)
+        for finding in prepared.findings:
+            print(f'{PROG}: warning: {where}: {finding.message}', file=sys.stderr)
+        validation = second_accelerometer(source, prepared, scratch)
+        rest = write_reconstruction(out, prepared, end, validation, record, overwrite)
     progress.advance()
     return ReconstructedBag(out, prepared.offsets, prepared.rate_hz, prepared.quality,
                             end.correction, rest, prepared.findings,
@@ -151,26 +164,19 @@ def checked_input(values: ImuValues, source: Path, topic: str) -> ImuValues:
     return values
 
 
-def _prepare(record: ImuValues, params: ReconstructionParams, where: str,
-             progress: Progress) -> Prepared:
-    """prepare_record with the record's arrays as their only reference (freed when repaired)."""
-    stamps, holder = record.stamps_ns, [record.values]
-    del record
-    progress.advance()
-    return prepare_record(stamps, holder.pop(), params, where)
-
-
-def second_accelerometer(source: Path, prepared: Prepared) -> PointValidationStream | None:
+def second_accelerometer(source: Path, prepared: Prepared,
+                         scratch: Path) -> PointValidationStream | None:
     """The paper's validation when the parameters name a second accelerometer topic: its
-    record offset-corrected and filtered whole, for the last pass."""
+    record (in files in `scratch`) offset-corrected and filtered whole, for the last pass."""
     params = prepared.params
     if not params.validation_accel_topic:
         return None
     topic = params.validation_accel_topic
-    found = read_imu_values(source, topic, accel_only=True)
+    store = ColumnStore(3, scratch, 'validation')
+    found = read_imu_store(source, topic, store, accel_only=True)
     try:
         return PointValidationStream(params, prepared.offsets.q_world_base0, prepared.rate_hz,
-                                     prepared.output_stamps_ns, found.stamps_ns, found.values)
+                                     prepared.output_stamps_ns, found.stamps_ns, store)
     except RolloverError as error:
         raise add_context(error, f'{source} {topic}') from None
 

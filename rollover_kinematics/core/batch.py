@@ -1,7 +1,7 @@
 """The batch reconstruction chunk by chunk (issue 10): memory flat but for the whole-record
 arrays the exact method needs.
 
-What must see the whole record stays whole (core/pipeline.prepare_record): the data-quality
+What must see the whole record stays whole (core/record.prepare_record): the data-quality
 rules, the plausibility checks, the offsets, the phaseless SAE J211 filter over the whole
 channel arrays (core/cfc.cfc_filter, exactly as before) and the at-rest window. They leave
 the conditioned record, 56 bytes a sample (stamps, rates, specific force). Everything after
@@ -47,6 +47,7 @@ from rollover_kinematics.core.navigation import remove_gravity
 from rollover_kinematics.core.offsets import window_mask
 from rollover_kinematics.core.params import ReconstructionParams, point_positions
 from rollover_kinematics.core.points import PointKinematics, point_kinematics
+from rollover_kinematics.core.store import ColumnStore
 from rollover_kinematics.core.rest import EndWindow, RestAttitude, angle_deg, start_rest_attitude
 from rollover_kinematics.core.validation import PointValidation
 from rollover_kinematics.errors import DataError
@@ -154,7 +155,7 @@ class EndPlan(NamedTuple):
 
 
 def plan_end(prepared: Any) -> EndPlan:
-    """The end condition's passes over `prepared` (a pipeline.Prepared): none without
+    """The end condition's passes over `prepared` (a record.Prepared): none without
     `end_condition: rest` (the end window's attitude is then checked in the last pass)."""
     params, window = prepared.params, prepared.window
     checks: tuple[RestAttitude, ...] = (start_rest_attitude(
@@ -246,15 +247,22 @@ class PointValidationStream:
 
     def __init__(self, params: ReconstructionParams, q_world_base0: np.ndarray, rate_hz: float,
                  output_stamps_ns: np.ndarray, stamps_ns: np.ndarray,
-                 specific_force: np.ndarray) -> None:
+                 specific_force: np.ndarray | ColumnStore) -> None:
         stamps = np.asarray(stamps_ns, dtype=np.int64)
         if stamps.shape != output_stamps_ns.shape or np.any(stamps != output_stamps_ns):
             raise DataError('the validation accelerometer must be sampled at the stamps of the '
                             'CG IMU (same data acquisition)')
+        store = (specific_force if isinstance(specific_force, ColumnStore)
+                 else ColumnStore.of(specific_force))
         window = window_mask((stamps - stamps[0]) * 1e-9, params.bias_window_s)
+        head = int(np.flatnonzero(window)[-1]) + 1       # the rows up to the window's end
         expected = quat.rotate_inverse(q_world_base0, np.array([0.0, 0.0, params.gravity]))
-        corrected_force = specific_force - (specific_force[window].mean(axis=0) - expected)
-        self.filtered = cfc_filter(corrected_force, params.accel_cfc, rate_hz)
+        offset = store.rows(0, head)[window[:head]].mean(axis=0) - expected
+        for j in range(3):                               # one channel in memory at a time
+            channel = store.column(j)
+            channel -= offset[j]
+            store.set_column(j, cfc_filter(channel, params.accel_cfc, rate_hz))
+        self.filtered = store                            # m/s^2 (N, 3), base_link
         self.stamps_ns, self.gravity = stamps, params.gravity
         self.position_base = np.array(params.validation_accel_position_base, dtype=float)
         self._velocity, self._position = CumulativeTrapezoid(), CumulativeTrapezoid()
@@ -267,8 +275,8 @@ class PointValidationStream:
         self._done = rows.stop
         t_s = (self.stamps_ns[rows] - self.stamps_ns[0]) * 1e-9
         rotation = quat.to_rotation_matrix(kin.q_world_base)
-        accel_world = remove_gravity(kin.q_world_base, self.filtered[rows], self.gravity,
-                                     rotation).accel_world
+        accel_world = remove_gravity(kin.q_world_base, self.filtered.rows(rows.start, rows.stop),
+                                     self.gravity, rotation).accel_world
         predicted = point_kinematics(rotation, kin.position_world, kin.velocity_world,
                                      kin.accel_base, kin.gyro_base, alpha_base,
                                      self.position_base)

@@ -34,6 +34,7 @@ SAE_DESIGN_FACTOR = 2.0775       # J211-1: -3 dB of the phaseless pair at FN = 5
 ISO_DESIGN_FACTOR = 25.0 / 12.0  # ISO 6487 variant (an option, not the default)
 MIN_RATE_PER_CFC = 10.0          # sample rate must be >= 10 x CFC (CFC 1000 needs 10 kHz)
 START_MEAN_SAMPLES = 10          # Annex A: initial state from the mean of 10 samples
+FILTER_BLOCK = 1 << 16           # samples per block of `cfc_filter`'s passes
 
 
 class Biquad(NamedTuple):
@@ -73,6 +74,14 @@ def check_cfc_rate(cfc: float, sample_rate_hz: float) -> None:
             f'CFC {cfc:g} needs a sample rate of at least {MIN_RATE_PER_CFC * cfc:g} Hz '
             f'({MIN_RATE_PER_CFC:g} x CFC); the data are sampled at {sample_rate_hz:g} Hz: '
             f'choose a lower class')
+
+
+def check_cfc_length(samples: int, sample_rate_hz: float) -> None:
+    """Raise CfcError if a record of `samples` is too short for the end padding."""
+    n_pad = pad_length(sample_rate_hz)
+    if samples < n_pad + 2:
+        raise CfcError(f'{samples} samples are too few for the CFC filter end '
+                       f'padding ({n_pad} samples at each end, ISO 6487 Annex A)')
 
 
 def pad_length(sample_rate_hz: float) -> int:
@@ -126,33 +135,63 @@ def _mirror_end(x: np.ndarray, n_pad: int) -> np.ndarray:
     return 2.0 * x[-1] - x[-2:-n_pad - 2:-1]
 
 
+def _start_mean(x: np.ndarray) -> np.ndarray:
+    """Mean of the first 10 samples of each column (k,), summed column by column, so that
+    a column filtered alone gives the same result as beside others, bit for bit."""
+    return np.ascontiguousarray(x[:START_MEAN_SAMPLES].T).mean(axis=1)
+
+
 def _pass_with_start_mean(section: Biquad, x: np.ndarray) -> np.ndarray:
     """One pass started in the steady state of the mean of the first 10 samples."""
-    start = _steady(x[:START_MEAN_SAMPLES].mean(axis=0))
+    start = _steady(_start_mean(x))
     return biquad_run(section, x, start, start)
 
 
 def cfc_filter(x: np.ndarray, cfc: float, sample_rate_hz: float,
-               design_factor: float = SAE_DESIGN_FACTOR) -> np.ndarray:
+               design_factor: float = SAE_DESIGN_FACTOR,
+               block: int = FILTER_BLOCK) -> np.ndarray:
     """Phaseless J211-1 CFC filter of `x` (n,) or (n, k) along axis 0, ISO 6487 Annex A ends.
 
-    Units are those of `x`. Raises CfcError if the rate is too low for the class or the
-    record is shorter than the end padding needs.
+    Units are those of `x`. Both passes run `block` samples at a time with the section's
+    state carried (the same recurrence as one run over the padded record, rounding aside):
+    the working memory is the result (n, k) and a few blocks, whatever n. Raises CfcError
+    if the rate is too low for the class or the record is shorter than the end padding
+    needs.
     """
     section = cfc_coefficients(cfc, sample_rate_hz, design_factor)
     data = np.asarray(x, dtype=float)
     squeeze = data.ndim == 1
     if squeeze:
         data = data[:, None]
-    n_pad = pad_length(sample_rate_hz)
-    if data.shape[0] < n_pad + 2:
-        raise CfcError(f'{data.shape[0]} samples are too few for the CFC filter end '
-                       f'padding ({n_pad} samples at each end, ISO 6487 Annex A)')
-    padded = np.concatenate([_mirror_start(data, n_pad), data, _mirror_end(data, n_pad)])
-    forward = _pass_with_start_mean(section, padded)
-    backward = _pass_with_start_mean(section, forward[::-1])[::-1]
-    out = backward[n_pad:n_pad + data.shape[0]]
+    n_pad, n = pad_length(sample_rate_hz), data.shape[0]
+    check_cfc_length(n, sample_rate_hz)
+    out = np.empty(data.shape)
+    # forward over [start mirror, data, end mirror]; the start mirror's output is not needed
+    forward = _Pass(section, _mirror_start(data, n_pad))
+    for start in range(0, n, block):
+        out[start:start + block] = forward.run(data[start:start + block])
+    forward_end = forward.run(_mirror_end(data, n_pad))
+    # backward from the end mirror's last sample to the first data sample, in place
+    backward = _Pass(section, forward_end[::-1])
+    for stop in range(n, 0, -block):
+        start = max(stop - block, 0)
+        out[start:stop] = backward.run(out[start:stop][::-1])[::-1]
     return out[:, 0] if squeeze else out
+
+
+class _Pass:
+    """One pass of the section over consecutive blocks, started as `_pass_with_start_mean`
+    (the steady state of the mean of the first 10 samples of `first`, which it runs)."""
+
+    def __init__(self, section: Biquad, first: np.ndarray) -> None:
+        self.section = section
+        self.x_hist = self.y_hist = _steady(_start_mean(first))
+        self.run(first)
+
+    def run(self, x: np.ndarray) -> np.ndarray:
+        y = biquad_run(self.section, x, self.x_hist, self.y_hist)
+        self.x_hist, self.y_hist = _history(self.x_hist, x), _history(self.y_hist, y)
+        return y
 
 
 def pole_radius(section: Biquad) -> float:
@@ -282,7 +321,7 @@ class ZeroPhaseCfcStream:
 
     def _start_forward(self, head: np.ndarray) -> None:
         pre = _mirror_start(head, self.n_pad)
-        start = _steady(pre[:START_MEAN_SAMPLES].mean(axis=0))
+        start = _steady(_start_mean(pre))
         self._x_hist, self._y_hist = start, start
         self._forward_run(pre)
         self._forward = np.empty((0, self.channels))  # the padding itself is never emitted

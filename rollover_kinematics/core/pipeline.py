@@ -2,16 +2,15 @@
 
 `Conditioner` (offset correction + CFC filters) and `KinematicsIntegrator` (attitude,
 gravity removal, velocity, displacement) are streaming state objects, so the batch command
-and the nodes compute the same thing. The batch reconstruction (`reconstruct`, and the
-`reconstruct` command chunk by chunk to its bag) is `prepare_record` over the whole record
-(quality, offsets, the phaseless J211 filter, the at-rest window), then passes of
-KinematicsStream over the conditioned record (core/batch.py).
+and the nodes compute the same thing. The batch reconstruction (core/record.py's
+`reconstruct`, and the `reconstruct` command chunk by chunk to its bag) is its
+`prepare_store` over the whole record (quality, offsets, the phaseless J211 filter, the
+at-rest window), then passes of KinematicsStream over the conditioned record
+(core/batch.py).
 Frames: inputs and body outputs in base_link (REP-103 FLU), world outputs in world ENU.
 """
 from __future__ import annotations
 
-import dataclasses
-from collections.abc import Iterator
 from typing import NamedTuple
 
 import numpy as np
@@ -19,11 +18,7 @@ import numpy as np
 from rollover_kinematics.core import quaternion as quat
 from rollover_kinematics.core.attitude import AttitudeIntegrator
 from rollover_kinematics.core.batch import (
-    SWEEP_SAMPLES,
-    EndPlan,
-    final_chunks,
     kinematics_of_points,
-    plan_end,
 )
 from rollover_kinematics.core.causal import (
     DEFAULT_ALIGNMENT,
@@ -40,21 +35,17 @@ from rollover_kinematics.core.causal import (
 from rollover_kinematics.core.cfc import (
     CausalCfcFilter,
     ZeroPhaseCfcStream,
-    cfc_filter,
     check_cfc_rate,
 )
-from rollover_kinematics.core.drift import EndCorrection, streaming_end_condition
+from rollover_kinematics.core.drift import EndCorrection
 from rollover_kinematics.core.navigation import TrapezoidIntegrator, remove_gravity
 from rollover_kinematics.core.offsets import Offsets, offsets_from_params
 from rollover_kinematics.core.params import ReconstructionParams
-from rollover_kinematics.core.plausibility import ALLOW, Finding, check_imu, judge
+from rollover_kinematics.core.plausibility import Finding
 from rollover_kinematics.core.points import PointKinematics, accel_at_cg, angular_acceleration
-from rollover_kinematics.core.quality import QualityReport, inspect_and_repair
+from rollover_kinematics.core.quality import QualityReport
 from rollover_kinematics.core.rest import (
-    EndWindow,
     RestAttitude,
-    detect_end_window,
-    given_end_window,
 )
 from rollover_kinematics.errors import DataError, ParamError
 
@@ -115,20 +106,6 @@ def correct_offsets(samples: ImuSamples, offsets: Offsets) -> ImuSamples:
     """Samples with the biases subtracted."""
     return ImuSamples(samples.stamps_ns, samples.gyro - offsets.gyro_bias,
                       samples.accel - offsets.accel_bias)
-
-
-def condition(samples: ImuSamples, params: ReconstructionParams,
-              rate_hz: float | None = None) -> tuple[ImuSamples, Offsets]:
-    """Offset correction and phaseless CFC filtering of whole records."""
-    rate = nominal_rate_hz(samples.stamps_ns) if rate_hz is None else rate_hz
-    check_cfc_rate(params.accel_cfc, rate)
-    check_cfc_rate(params.gyro_cfc, rate)
-    offsets = offsets_from_params(stamps_to_seconds(samples.stamps_ns, samples.stamps_ns[0]),
-                                  samples.gyro, samples.accel, params)
-    # correct_offsets, one group at a time (the filter's working arrays are the peak)
-    gyro = cfc_filter(samples.gyro - offsets.gyro_bias, params.gyro_cfc, rate)
-    accel = cfc_filter(samples.accel - offsets.accel_bias, params.accel_cfc, rate)
-    return ImuSamples(samples.stamps_ns, gyro, accel), offsets
 
 
 class KinematicsIntegrator:
@@ -334,146 +311,6 @@ class KinematicsStream:
 def _take(record, start, stop):
     """The same NamedTuple with every array field sliced [start:stop]."""
     return type(record)(*(field[start:stop] for field in record))
-
-
-def _select(record, keep: np.ndarray):
-    """The same NamedTuple with every array field reduced to the rows in `keep`."""
-    return type(record)(*(field[keep] for field in record))
-
-
-class Prepared(NamedTuple):
-    """The batch reconstruction after its whole-record steps (`prepare_record`): what the
-    chunked passes of core/batch.py run over."""
-
-    params: ReconstructionParams
-    conditioned: ImuSamples           # offset-corrected and filtered, bridged samples included
-    keep: np.ndarray | None           # bool (M,): the input samples (None: all are)
-    offsets: Offsets
-    rate_hz: float
-    quality: QualityReport
-    findings: tuple[Finding, ...]     # plausibility, then implausible offsets
-    window: EndWindow | None          # the at-rest end window (core/rest.py)
-    window_accel: np.ndarray | None   # its offset-corrected mean specific force, base_link
-    filter_mode: str = 'zero_phase'
-    alignment: str = DEFAULT_ALIGNMENT
-
-    def seconds(self, start: int = 0, stop: int | None = None) -> np.ndarray:
-        """s from the first sample of samples start..stop (bridged ones included)."""
-        stamps = self.conditioned.stamps_ns
-        return stamps_to_seconds(stamps[start:stop], stamps[0])
-
-    @property
-    def output_stamps_ns(self) -> np.ndarray:
-        """The stamps of the results: the input's."""
-        stamps = self.conditioned.stamps_ns
-        return stamps if self.keep is None else stamps[self.keep]
-
-    def sweep(self, samples: int | None = None) -> Iterator[tuple[int, KinematicsChunk]]:
-        """One pass of a new KinematicsStream over the conditioned record, `samples`
-        (default SWEEP_SAMPLES) at a time: (index of the chunk's first sample, its results
-        without body points)."""
-        samples = samples or SWEEP_SAMPLES
-        params = dataclasses.replace(self.params, point_names=(), point_positions_base=())
-        stamps = self.conditioned.stamps_ns
-        q0 = self.offsets.q_world_base0
-        stream = (KinematicsStream(params, q0, stamps[0]) if self.filter_mode == 'zero_phase'
-                  else KinematicsStream(params, q0, stamps[0], 'causal', self.rate_hz,
-                                        self.alignment))
-        done = 0
-        for start in range(0, len(stamps), samples):
-            found = stream.push(_take(self.conditioned, start, start + samples))
-            if found is not None:
-                yield done, found
-                done += len(found.kinematics.stamps_ns)
-        found = stream.finish()
-        if found is not None:
-            yield done, found
-
-
-def prepare_record(stamps_ns: np.ndarray, values: np.ndarray, params: ReconstructionParams,
-                   source: str = 'samples', filter_mode: str = 'zero_phase',
-                   alignment: str = DEFAULT_ALIGNMENT) -> Prepared:
-    """The whole-record steps of the batch reconstruction: the data-quality rules of
-    core/quality.py, the plausibility checks of core/plausibility.py (a stuck channel or a
-    sample out of range is a DataError unless `allow_stuck` / `allow_out_of_range`), the
-    offsets and the filters, the at-rest end window. `values` (N, 6): rates and specific
-    force; pass it as the only reference (a temporary) and it is freed once repaired.
-    """
-    if filter_mode not in FILTER_MODES:
-        raise ParamError(f"filter_mode must be one of {', '.join(FILTER_MODES)}, "
-                         f'got {filter_mode!r}')
-    holder = [values]
-    del values
-    repaired = inspect_and_repair(stamps_ns, holder.pop(), params.max_gap_s, source)
-    full = ImuSamples(repaired.stamps_ns, repaired.values[:, :3], repaired.values[:, 3:])
-    allowed = [kind for kind, (name, _) in ALLOW.items() if getattr(params, name)]
-    keep = None if repaired.is_input.all() else repaired.is_input
-    given = full if keep is None else _select(full, keep)   # the input, NaN runs interpolated
-    plausibility = judge(check_imu(given.stamps_ns, given.gyro, given.accel,
-                                   gravity=params.gravity), source, allowed)
-    del given
-    rate = 1.0 / repaired.report.nominal_step_s
-    if filter_mode == 'zero_phase':
-        conditioned, offsets = condition(full, params, rate)
-    else:
-        streaming_end_condition(params.end_condition, filter_mode)
-        conditioner = Conditioner(params, rate, 'causal')
-        ready = [conditioner.push(full), conditioner.finish()]
-        conditioned = _concat([c for c in ready if len(c.stamps_ns)])
-        assert conditioner.offsets is not None
-        offsets = conditioner.offsets
-    window, window_accel = end_window(full, offsets, params)
-    return Prepared(params, conditioned, keep, offsets, rate, repaired.report,
-                    (*plausibility, *offsets.findings), window, window_accel, filter_mode,
-                    alignment)
-
-
-def end_window(samples: ImuSamples, offsets: Offsets, params: ReconstructionParams
-               ) -> tuple[EndWindow | None, np.ndarray | None]:
-    """The at-rest end window of the raw `samples` (`end_window_s`, or detected: required
-    with `end_condition: rest`) and its offset-corrected mean specific force (the measured
-    side of rest.end_rest_attitude)."""
-    t_s = stamps_to_seconds(samples.stamps_ns, samples.stamps_ns[0])
-    window: EndWindow | None
-    if params.end_window_s:
-        window = given_end_window(t_s, samples.gyro, samples.accel, offsets, params.gravity,
-                                  params.end_window_s)
-    else:
-        window = detect_end_window(t_s, samples.gyro, samples.accel, offsets, params.gravity,
-                                   params.end_condition == 'rest', params.bias_window_s[1])
-    if window is None:
-        return None, None
-    span = slice(window.start, window.stop)
-    return window, np.mean(np.asarray(samples.accel[span], dtype=float), axis=0) - \
-        offsets.accel_bias
-
-
-def reconstruct(samples: ImuSamples, params: ReconstructionParams, source: str = 'samples',
-                filter_mode: str = 'zero_phase', alignment: str = DEFAULT_ALIGNMENT
-                ) -> Reconstruction:
-    """The paper's three steps over whole records, after the data-quality rules of
-    core/quality.py (bridged samples are used inside but not returned) and the plausibility
-    checks of core/plausibility.py (a stuck channel or a sample out of range is a DataError
-    unless `allow_stuck` / `allow_out_of_range`; the rest, and the implausible offsets the
-    offset step finds, are `findings`): `prepare_record`, then core/batch.py's passes, their
-    chunks joined (the `reconstruct` command writes them instead).
-
-    `filter_mode` 'causal' gives the causal graph's results without ROS: the streaming
-    `Conditioner` in causal mode and `KinematicsStream` with `alignment` (core/causal.py);
-    `end_condition: rest` needs the end of the record and is refused there.
-    """
-    prepared = prepare_record(samples.stamps_ns, np.hstack([samples.gyro, samples.accel]),
-                              params, source, filter_mode, alignment)
-    end: EndPlan = plan_end(prepared)
-    chunks = list(final_chunks(prepared, end))
-    kinematics = Kinematics(*(np.concatenate(f) for f in zip(*(c.kinematics for c in chunks))))
-    points = {name: PointKinematics(*(np.concatenate(f) for f in
-                                      zip(*(c.points[name] for c in chunks))))
-              for name in params.point_names}
-    return Reconstruction(_concat([c.conditioned for c in chunks]), kinematics,
-                          prepared.offsets, prepared.rate_hz, prepared.quality,
-                          np.concatenate([c.alpha_base for c in chunks]), points,
-                          end.correction, end.rest_attitude(), prepared.findings)
 
 
 class Conditioner:

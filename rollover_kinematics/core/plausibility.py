@@ -55,7 +55,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -92,6 +92,14 @@ class Finding(NamedTuple):
     level: str              # 'error' | 'warning'
     message: str            # one line, names the channel, the value and the span
     kind: str = ''          # 'stuck', 'range' or 'offset'
+
+
+class ChannelSequence(Protocol):
+    """Channels (N,) by index, each read when indexed (a list of arrays, or a
+    core.store.Channels reading a store)."""
+
+    def __len__(self) -> int: ...
+    def __getitem__(self, j: int, /) -> np.ndarray: ...
 
 
 def _t_s(stamps_ns: np.ndarray) -> np.ndarray:
@@ -140,12 +148,12 @@ def _show(name: str, value: float) -> str:
     return f'{value * factor:.6g} {unit} ({value:.6g} {si})'
 
 
-def _steady(data: np.ndarray, reverse: bool) -> int:
-    """Samples from the start (or end) over which every column stays within rounding
+def _steady(channel: np.ndarray, reverse: bool) -> int:
+    """Samples from the start (or end) over which the channel stays within rounding
     (CONSTANT_RTOL) of its first (or last) value."""
-    rows = data[::-1] if reverse else data
-    tolerance = CONSTANT_RTOL * np.maximum(1.0, np.abs(rows[0]))
-    moved = np.flatnonzero(np.any(~(np.abs(rows - rows[0]) <= tolerance), axis=1))
+    rows = channel[::-1] if reverse else channel
+    tolerance = CONSTANT_RTOL * max(1.0, abs(float(rows[0])))
+    moved = np.flatnonzero(~(np.abs(rows - rows[0]) <= tolerance))
     return int(moved[0]) if moved.size else int(rows.shape[0])
 
 
@@ -155,12 +163,29 @@ def noise_free_rest(stamps_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     """(leading, trailing) samples over which all six channels hold their values (to
     rounding) and read a body at rest (module doc); 0 for an end where that span is
     shorter than the stuck-run thresholds or reads no rest. `gyro` rad/s, `accel` m/s^2."""
-    t_s = _t_s(stamps_ns)
-    data = np.hstack([np.asarray(gyro, float), np.asarray(accel, float)])
+    return _rest(_t_s(stamps_ns), _split(gyro, accel), gravity, min_samples, min_s)
+
+
+def _split(gyro: np.ndarray, accel: np.ndarray) -> list[np.ndarray]:
+    """The six channels of (N, 3) rates and (N, 3) specific force, as views."""
+    return [np.asarray(group, float)[:, j] for group in (gyro, accel) for j in range(3)]
+
+
+def _rest(t_s: np.ndarray, channels: ChannelSequence, gravity: float,
+          min_samples: int = STUCK_MIN_SAMPLES, min_s: float = STUCK_MIN_S) -> tuple[int, int]:
+    """`noise_free_rest` over six channels (each (N,), read one at a time): a row moves
+    when any channel does, so the steady span is the shortest of the channels'."""
+    n = t_s.size
+    counts, first, last = [n, n], np.zeros(6), np.zeros(6)
+    for j in range(6):
+        channel = channels[j]
+        if not n:
+            break
+        counts = [min(counts[0], _steady(channel, False)), min(counts[1], _steady(channel, True))]
+        first[j], last[j] = channel[0], channel[-1]
     spans = []
-    for reverse in (False, True):
-        count = _steady(data, reverse) if data.shape[0] else 0
-        row = data[-1 if reverse else 0] if count else np.zeros(6)
+    for reverse, count in zip((False, True), counts if n else (0, 0)):
+        row = (last if reverse else first) if count else np.zeros(6)
         span = float(t_s[-1] - t_s[-count]) if reverse else float(t_s[count - 1] - t_s[0]) \
             if count else 0.0
         at_rest = (np.linalg.norm(row[:3]) <= math.radians(REST_RATE_DEG_S)
@@ -182,12 +207,18 @@ def stuck_channels(stamps_ns: np.ndarray, values: np.ndarray,
     run is flagged (a noise-free record), nor a whole-record run when the rest spans the
     record.
     """
-    t_s = _t_s(stamps_ns)
     data = _columns(values, names)
+    return _stuck(_t_s(stamps_ns), [data[:, j] for j in range(len(names))], names,
+                  min_samples, min_s, rest)
+
+
+def _stuck(t_s: np.ndarray, channels: ChannelSequence, names: Sequence[str],
+           min_samples: int, min_s: float, rest: tuple[int, int]) -> list[Finding]:
+    """`stuck_channels` over channels (N,) read one at a time."""
     n = t_s.size
     found = []
     for column, name in enumerate(names):
-        channel = data[:, column]
+        channel = channels[column]
         lead, trail = end_runs(channel)
         if n >= 2 and lead == n:
             if rest[0] < n:
@@ -198,6 +229,7 @@ def stuck_channels(stamps_ns: np.ndarray, values: np.ndarray,
             continue
         finite = channel[np.isfinite(channel)]
         extremes = (finite.min(), finite.max()) if finite.size else ()
+        del finite
         for where, count, first, last in (('start', lead, 0, lead - 1),
                                           ('end', trail, n - trail, n - 1)):
             span = float(t_s[last] - t_s[first])
@@ -224,16 +256,25 @@ def out_of_range(stamps_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     `gyro` rad/s and `accel` m/s^2, (N, 3). The finding's value is the sample of largest
     magnitude (signed, SI); its span runs from the first to the last sample beyond range.
     """
-    t_s = _t_s(stamps_ns)
+    gyro_columns, accel_columns = _columns(gyro, gyro_names), _columns(accel, accel_names)
+    channels = ([gyro_columns[:, j] for j in range(len(gyro_names))]
+                + [accel_columns[:, j] for j in range(len(accel_names))])
+    return _beyond(_t_s(stamps_ns), channels, gyro_names, accel_names, max_accel_g,
+                   max_rate_deg_s)
+
+
+def _beyond(t_s: np.ndarray, channels: ChannelSequence, gyro_names: Sequence[str],
+            accel_names: Sequence[str], max_accel_g: float = MAX_ACCEL_G,
+            max_rate_deg_s: float = MAX_RATE_DEG_S) -> list[Finding]:
+    """`out_of_range` over the rate channels then the specific-force channels (N,)."""
     found = []
-    for data, names, limit, limit_text, cause in (
-            (gyro, gyro_names, math.radians(max_rate_deg_s), f'{max_rate_deg_s:g} deg/s',
-             'deg/s read as rad/s?'),
-            (accel, accel_names, max_accel_g * STANDARD_GRAVITY, f'{max_accel_g:g} g',
-             'm/s^2 read as g?')):
-        columns = _columns(data, names)
-        for column, name in enumerate(names):
-            channel = columns[:, column]
+    groups = ((range(len(gyro_names)), gyro_names, math.radians(max_rate_deg_s),
+               f'{max_rate_deg_s:g} deg/s', 'deg/s read as rad/s?'),
+              (range(len(gyro_names), len(gyro_names) + len(accel_names)), accel_names,
+               max_accel_g * STANDARD_GRAVITY, f'{max_accel_g:g} g', 'm/s^2 read as g?'))
+    for indices, names, limit, limit_text, cause in groups:
+        for index, name in zip(indices, names):
+            channel = channels[index]
             beyond = np.flatnonzero(np.abs(channel) > limit)
             if not beyond.size:
                 continue
@@ -297,10 +338,18 @@ def check_imu(stamps_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
     """`stuck_channels` (a noise-free rest at an end exempted, `noise_free_rest`) and
     `out_of_range` over the six IMU channels (gyro rad/s, accel m/s^2, (N, 3) each,
     base_link); `names` gyro x, y, z then accel x, y, z."""
-    values = np.hstack([np.asarray(gyro, float), np.asarray(accel, float)])
-    rest = noise_free_rest(stamps_ns, gyro, accel, gravity)
-    return (stuck_channels(stamps_ns, values, names, rest=rest)
-            + out_of_range(stamps_ns, gyro, accel, names[:3], names[3:]))
+    return check_channels(stamps_ns, _split(gyro, accel), names, gravity)
+
+
+def check_channels(stamps_ns: np.ndarray, channels: ChannelSequence,
+                   names: Sequence[str] = CHANNELS, gravity: float = STANDARD_GRAVITY
+                   ) -> list[Finding]:
+    """`check_imu` over the six channels (N,) of `channels` (gyro x, y, z, accel x, y, z),
+    each read when needed (a core.store.Channels reads them from a store)."""
+    t_s = _t_s(stamps_ns)
+    rest = _rest(t_s, channels, gravity)
+    return (_stuck(t_s, channels, names, STUCK_MIN_SAMPLES, STUCK_MIN_S, rest)
+            + _beyond(t_s, channels, names[:3], names[3:]))
 
 
 ALLOW = {'stuck': ('allow_stuck', '--allow-stuck'),
@@ -328,5 +377,5 @@ def judge(findings: Sequence[Finding], source: str, allowed: Sequence[str] = ()
 __all__ = ['ACCEL_OFFSET_WARN_M_S2', 'ALLOW', 'CONSTANT_RTOL', 'GYRO_OFFSET_CAUSES',
            'GYRO_OFFSET_WARN_DEG_S', 'LEVELS', 'MAX_ACCEL_G', 'MAX_RATE_DEG_S', 'OFFSET_CAUSES',
            'REST_FORCE_TOL', 'REST_RATE_DEG_S', 'STUCK_MIN_S', 'STUCK_MIN_SAMPLES', 'Finding',
-           'check_imu', 'end_runs', 'implausible_offsets', 'judge', 'noise_free_rest',
-           'out_of_range', 'stuck_channels']
+           'check_channels', 'check_imu', 'end_runs', 'implausible_offsets', 'judge',
+           'noise_free_rest', 'out_of_range', 'stuck_channels']

@@ -21,6 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from rollover_kinematics.core.store import ColumnStore
 from rollover_kinematics.errors import QualityError
 
 GAP_FACTOR = 1.5
@@ -88,21 +89,19 @@ def check_order(stamps_ns: np.ndarray, source: str) -> np.ndarray:
     return steps
 
 
-def _saturation(t_s: np.ndarray, values: np.ndarray, names: tuple[str, ...]) -> list[Saturation]:
-    """Clipped peaks: runs of SATURATION_RUN or more samples at the channel's extreme value,
-    inside the record (a constant stretch at the start or end, such as a quiet ride, is
-    not a clipped peak)."""
+def _saturation(t_s: np.ndarray, channel: np.ndarray, name: str) -> list[Saturation]:
+    """Clipped peaks of one channel: runs of SATURATION_RUN or more samples at its extreme
+    value, inside the record (a constant stretch at the start or end, such as a quiet
+    ride, is not a clipped peak)."""
     found = []
-    for column, name in enumerate(names):
-        channel = values[:, column]
-        for extreme in (channel.max(), channel.min()):
-            at = np.concatenate([[False], channel == extreme, [False]])
-            edges = np.flatnonzero(np.diff(at.astype(np.int8)))
-            for start, stop in zip(edges[::2], edges[1::2]):
-                inside = start > 0 and stop < channel.size
-                if stop - start >= SATURATION_RUN and extreme != 0 and inside:
-                    found.append(Saturation(name, float(extreme), float(t_s[start]),
-                                            float(t_s[stop - 1])))
+    for extreme in (channel.max(), channel.min()):
+        at = np.concatenate([[False], channel == extreme, [False]])
+        edges = np.flatnonzero(np.diff(at.astype(np.int8)))
+        for start, stop in zip(edges[::2], edges[1::2]):
+            inside = start > 0 and stop < channel.size
+            if stop - start >= SATURATION_RUN and extreme != 0 and inside:
+                found.append(Saturation(name, float(extreme), float(t_s[start]),
+                                        float(t_s[stop - 1])))
     return found
 
 
@@ -121,9 +120,31 @@ def gap_steps(stamps_ns: np.ndarray, nominal_ns: float | None = None
     return steps, nominal, np.greater(steps, GAP_FACTOR * nominal)
 
 
-def bridge_gaps(stamps_ns: np.ndarray, values: np.ndarray, max_gap_s: float,
-                source: str = 'samples', nominal_ns: float | None = None) -> Bridged:
-    """Gaps up to `max_gap_s` filled by linear interpolation onto the nominal grid.
+class GapPlan(NamedTuple):
+    """Where `bridge_gaps` inserts samples: stamps and flags of the bridged record."""
+
+    stamps_ns: np.ndarray                   # int64 (M,)
+    is_input: np.ndarray                    # bool (M,): False for the inserted samples
+    gaps: tuple[Gap, ...]
+    at: tuple[tuple[int, np.ndarray], ...]  # (index of the sample before each gap, the
+                                            # inserted samples' fractions of its step)
+
+    def apply(self, values: np.ndarray) -> np.ndarray:
+        """Input values (N,) or (N, k) onto the bridged stamps (M, ...): linear in time."""
+        if not self.at:
+            return values
+        pieces, last = [], 0
+        for i, fraction in self.at:
+            fraction = fraction.reshape(-1, *([1] * (values.ndim - 1)))
+            pieces += [values[last:i + 1], values[i] + fraction * (values[i + 1] - values[i])]
+            last = i + 1
+        pieces.append(values[last:])
+        return np.concatenate(pieces)
+
+
+def plan_gaps(stamps_ns: np.ndarray, max_gap_s: float, source: str = 'samples',
+              nominal_ns: float | None = None) -> GapPlan:
+    """Gaps up to `max_gap_s` to be filled by linear interpolation onto the nominal grid.
 
     A gap of step S gets round(S / nominal) - 1 samples, evenly spaced across it. A longer
     gap is a QualityError naming its start and length.
@@ -131,7 +152,7 @@ def bridge_gaps(stamps_ns: np.ndarray, values: np.ndarray, max_gap_s: float,
     stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
     steps, nominal, is_gap = gap_steps(stamps_ns, nominal_ns)
     origin = stamps_ns[0]
-    gaps, pieces_t, pieces_v, pieces_in = [], [], [], []
+    gaps, pieces_t, pieces_in, at = [], [], [], []
     last = 0
     for i in np.flatnonzero(is_gap):
         length_s = steps[i] * 1e-9
@@ -143,57 +164,76 @@ def bridge_gaps(stamps_ns: np.ndarray, values: np.ndarray, max_gap_s: float,
         fraction = np.arange(1, inserted + 1) / (inserted + 1)
         pieces_t += [stamps_ns[last:i + 1],
                      stamps_ns[i] + np.round(fraction * steps[i]).astype(np.int64)]
-        pieces_v += [values[last:i + 1],
-                     values[i] + fraction[:, None] * (values[i + 1] - values[i])]
         pieces_in += [np.ones(i + 1 - last, bool), np.zeros(inserted, bool)]
         gaps.append(Gap(float(start_s), float(length_s), inserted))
+        at.append((int(i), fraction))
         last = int(i) + 1
+    if not at:
+        return GapPlan(stamps_ns, np.ones(stamps_ns.size, bool), (), ())
     pieces_t.append(stamps_ns[last:])
-    pieces_v.append(values[last:])
     pieces_in.append(np.ones(stamps_ns.size - last, bool))
-    return Bridged(np.concatenate(pieces_t), np.concatenate(pieces_v),
-                   np.concatenate(pieces_in), tuple(gaps))
+    return GapPlan(np.concatenate(pieces_t), np.concatenate(pieces_in), tuple(gaps), tuple(at))
 
 
-def _repair_non_finite(stamps_ns: np.ndarray, values: np.ndarray, max_gap_s: float,
-                       source: str, names: tuple[str, ...]) -> tuple[np.ndarray, list[NonFinite]]:
-    """Non-finite values replaced by linear interpolation in time, per channel."""
-    origin = stamps_ns[0]
-    t_s = (stamps_ns - origin) * 1e-9
-    repaired = values.copy()
-    found = []
-    for column, name in enumerate(names):
-        bad = ~np.isfinite(values[:, column])
-        if not bad.any():
-            continue
-        good = ~bad
-        if good.sum() < 2:
-            raise QualityError(f'{source}: channel {name} has fewer than 2 finite values')
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], bad.astype(np.int8), [0]])))
-        for start, stop in zip(edges[::2], edges[1::2]):
-            before = t_s[start - 1] if start > 0 else t_s[start]
-            after = t_s[stop] if stop < t_s.size else t_s[stop - 1]
-            if start == 0 or stop == t_s.size or after - before > max_gap_s:
-                raise QualityError(
-                    f'{source}: {stop - start} non-finite values in {name} from '
-                    f'{t_s[start]:.6f} s cannot be bridged (at an end of the record, or '
-                    f'spanning more than max_gap_s = {max_gap_s * 1e3:g} ms)')
-        repaired[bad, column] = np.interp(t_s[bad], t_s[good], values[good, column])
-        found.append(NonFinite(name, int(bad.sum()), float(t_s[np.argmax(bad)])))
-    return repaired, found
+def bridge_gaps(stamps_ns: np.ndarray, values: np.ndarray, max_gap_s: float,
+                source: str = 'samples', nominal_ns: float | None = None) -> Bridged:
+    """`plan_gaps` applied to samples (N, k)."""
+    plan = plan_gaps(stamps_ns, max_gap_s, source, nominal_ns)
+    return Bridged(plan.stamps_ns, plan.apply(values), plan.is_input, plan.gaps)
+
+
+def _repair_non_finite(t_s: np.ndarray, channel: np.ndarray, max_gap_s: float, source: str,
+                       name: str) -> tuple[np.ndarray, NonFinite | None]:
+    """Non-finite values of one channel replaced by linear interpolation in time (the
+    channel itself when it has none)."""
+    bad = ~np.isfinite(channel)
+    if not bad.any():
+        return channel, None
+    good = ~bad
+    if good.sum() < 2:
+        raise QualityError(f'{source}: channel {name} has fewer than 2 finite values')
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], bad.astype(np.int8), [0]])))
+    for start, stop in zip(edges[::2], edges[1::2]):
+        before = t_s[start - 1] if start > 0 else t_s[start]
+        after = t_s[stop] if stop < t_s.size else t_s[stop - 1]
+        if start == 0 or stop == t_s.size or after - before > max_gap_s:
+            raise QualityError(
+                f'{source}: {stop - start} non-finite values in {name} from '
+                f'{t_s[start]:.6f} s cannot be bridged (at an end of the record, or '
+                f'spanning more than max_gap_s = {max_gap_s * 1e3:g} ms)')
+    repaired = channel.copy()
+    repaired[bad] = np.interp(t_s[bad], t_s[good], channel[good])
+    return repaired, NonFinite(name, int(bad.sum()), float(t_s[np.argmax(bad)]))
 
 
 def inspect_and_repair(stamps_ns: np.ndarray, values: np.ndarray, max_gap_s: float = 0.05,
                        source: str = 'samples',
                        channel_names: tuple[str, ...] = CHANNELS) -> Repaired:
     """Apply the rules above to samples (N, k) with int64 stamps; raises QualityError."""
+    store = ColumnStore.of(np.asarray(values, dtype=float).reshape(len(stamps_ns), -1))
+    stamps, is_input, report = repair_store(stamps_ns, store, max_gap_s, source, channel_names)
+    return Repaired(stamps, np.column_stack(store.columns()), is_input, report)
+
+
+def repair_store(stamps_ns: np.ndarray, store: ColumnStore, max_gap_s: float = 0.05,
+                 source: str = 'samples', channel_names: tuple[str, ...] = CHANNELS
+                 ) -> tuple[np.ndarray, np.ndarray, QualityReport]:
+    """The rules above over a record whose channels are in `store` (one channel in memory
+    at a time), repaired and bridged in place: (stamps, is_input, report) of the result."""
     stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
-    values = np.asarray(values, dtype=float)
     if stamps_ns.size < 2:
         raise QualityError(f'{source}: {stamps_ns.size} samples: at least 2 are needed')
     check_order(stamps_ns, source)
     origin = stamps_ns[0]
-    values, non_finite = _repair_non_finite(stamps_ns, values, max_gap_s, source, channel_names)
+    t_s = (stamps_ns - origin) * 1e-9
+    non_finite = []
+    for j, name in enumerate(channel_names):
+        channel = store.column(j)
+        repaired, found = _repair_non_finite(t_s, channel, max_gap_s, source, name)
+        if found is not None:
+            store.set_column(j, repaired)
+            non_finite.append(found)
+    del t_s
     steps, nominal, is_gap = gap_steps(stamps_ns)
     ratio = steps / nominal
     jitter = np.abs(ratio[~is_gap] - 1.0)
@@ -207,11 +247,18 @@ def inspect_and_repair(stamps_ns: np.ndarray, values: np.ndarray, max_gap_s: flo
                            f'the CFC filter needs uniform sampling: re-import with '
                            f'`rollover-kinematics import ... --rate HZ` to resample onto a '
                            f'uniform grid')
-    bridged = bridge_gaps(stamps_ns, values, max_gap_s, source, nominal)
-    saturation = _saturation((stamps_ns - origin) * 1e-9, values, channel_names)
-    report = QualityReport(int(stamps_ns.size), nominal * 1e-9, max_jitter, bridged.gaps,
+    del steps, ratio, jitter, is_gap
+    plan = plan_gaps(stamps_ns, max_gap_s, source, nominal)
+    t_s = (stamps_ns - origin) * 1e-9
+    saturation = []
+    for j, name in enumerate(channel_names):
+        channel = store.column(j)
+        saturation += _saturation(t_s, channel, name)
+        if plan.at:
+            store.set_column(j, plan.apply(channel))
+    report = QualityReport(int(stamps_ns.size), nominal * 1e-9, max_jitter, plan.gaps,
                            tuple(non_finite), tuple(saturation))
-    return Repaired(bridged.stamps_ns, bridged.values, bridged.is_input, report)
+    return plan.stamps_ns, plan.is_input, report
 
 
 NOMINAL_STEPS = 100   # steps at the start of a stream that set its nominal step

@@ -37,7 +37,7 @@ tests the attitude and the axes with nothing else assumed:
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -48,6 +48,7 @@ from rollover_kinematics.errors import DataError
 
 REST_BLOCK_S = 0.05        # s: the end window is found in blocks of this length
 MIN_END_WINDOW_S = 0.2     # s: the shortest end window accepted
+REST_SEGMENT_SAMPLES = 1 << 16   # rows read at a time while the end window is found
 END_NOT_CHECKED = (f'at-rest attitude check, end window: not checked (the record does not end '
                    f'at rest for at least {MIN_END_WINDOW_S:g} s)')
 
@@ -149,7 +150,14 @@ def _figures(gyro: np.ndarray, accel: np.ndarray, offsets: Offsets, gravity: flo
         abs(float(np.linalg.norm(f_ref)) - gravity))
 
 
-def given_end_window(t_s: np.ndarray, gyro: np.ndarray, accel: np.ndarray, offsets: Offsets,
+class Rows(Protocol):
+    """(N, 3) samples only ever sliced by rows: an array, or a core.store.RowSlices that
+    reads the rows from a store."""
+
+    def __getitem__(self, rows: slice, /) -> np.ndarray: ...
+
+
+def given_end_window(t_s: np.ndarray, gyro: Rows, accel: Rows, offsets: Offsets,
                      gravity: float, window_s: tuple[float, ...]) -> EndWindow:
     """`end_window_s` checked against the data; raises DataError naming it."""
     start_s, end_s = (float(v) for v in window_s)
@@ -167,7 +175,7 @@ def given_end_window(t_s: np.ndarray, gyro: np.ndarray, accel: np.ndarray, offse
     return EndWindow(start, stop, (float(elapsed[start]), float(elapsed[stop - 1])), False)
 
 
-def detect_end_window(t_s: np.ndarray, gyro: np.ndarray, accel: np.ndarray, offsets: Offsets,
+def detect_end_window(t_s: np.ndarray, gyro: Rows, accel: Rows, offsets: Offsets,
                       gravity: float, required: bool, earliest_s: float = 0.0) -> EndWindow | None:
     """The longest at-rest run of blocks that ends at the last sample (module text), starting
     no earlier than `earliest_s` (the bias window's end: a record quiet throughout has no
@@ -179,17 +187,16 @@ def detect_end_window(t_s: np.ndarray, gyro: np.ndarray, accel: np.ndarray, offs
     n = elapsed.size
     step = float(np.median(np.diff(elapsed)))
     block = max(10, int(round(REST_BLOCK_S / step)))
-    last = elapsed >= elapsed[-1] - MIN_END_WINDOW_S + 0.5 * step
-    f_end = accel[last].mean(axis=0)
-    tail = _figures(gyro[last], accel[last], offsets, gravity, f_end)
+    last = int(np.searchsorted(elapsed, elapsed[-1] - MIN_END_WINDOW_S + 0.5 * step))
+    tail_gyro, tail_accel = gyro[last:], accel[last:]     # the last MIN_END_WINDOW_S
+    f_end = tail_accel.mean(axis=0)
+    tail = _figures(tail_gyro, tail_accel, offsets, gravity, f_end)
     count = n // block
     run_s = 0.0
     if tail.at_rest() and count:
         first = n - count * block
-        w = (gyro[first:] - offsets.gyro_bias).reshape(count, block, 3)
-        f = (accel[first:] - f_end).reshape(count, block, 3)
-        quiet = ((np.sqrt(np.mean(np.sum(w ** 2, axis=2), axis=1)) <= MAX_WINDOW_GYRO_STD)
-                 & (np.sqrt(np.mean(np.sum(f ** 2, axis=2), axis=1)) <= MAX_WINDOW_ACCEL_STD))
+        quiet = np.concatenate([_quiet_blocks(gyro, accel, start, stop, block, offsets, f_end)
+                                for start, stop in _segments(first, n, block)])
         moving = np.flatnonzero(~quiet)
         run = count - (int(moving[-1]) + 1 if moving.size else 0)
         start = max(n - run * block, int(np.searchsorted(elapsed, earliest_s - 1e-12)))
@@ -202,6 +209,23 @@ def detect_end_window(t_s: np.ndarray, gyro: np.ndarray, accel: np.ndarray, offs
              f'last {MIN_END_WINDOW_S:g} s: {tail.text()}')
     raise DataError(f'end_condition rest: the record does not end at rest for at least '
                     f'{MIN_END_WINDOW_S:g} s ({found}); give end_window_s, or end_condition: none')
+
+
+def _segments(first: int, n: int, block: int) -> list[tuple[int, int]]:
+    """Rows first..n in runs of whole blocks of about REST_SEGMENT_SAMPLES."""
+    size = max(1, REST_SEGMENT_SAMPLES // block) * block
+    return [(start, min(start + size, n)) for start in range(first, n, size)]
+
+
+def _quiet_blocks(gyro: Rows, accel: Rows, start: int, stop: int, block: int,
+                  offsets: Offsets, f_end: np.ndarray) -> np.ndarray:
+    """Whether each block of rows start..stop is quiet (rms |w - b_w| and rms |f - f_end|
+    within the bias window's limits); per block, so the same whatever the segment."""
+    count = (stop - start) // block
+    w = (gyro[start:stop] - offsets.gyro_bias).reshape(count, block, 3)
+    f = (accel[start:stop] - f_end).reshape(count, block, 3)
+    return ((np.sqrt(np.mean(np.sum(w ** 2, axis=2), axis=1)) <= MAX_WINDOW_GYRO_STD)
+            & (np.sqrt(np.mean(np.sum(f ** 2, axis=2), axis=1)) <= MAX_WINDOW_ACCEL_STD))
 
 
 END_TAIL_S = 2.0           # s: a stream keeps this much of its end for the end window

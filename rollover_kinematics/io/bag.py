@@ -22,6 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from rollover_kinematics.core.store import ColumnStore
 from rollover_kinematics.errors import BagError
 
 from .bag_source import (
@@ -226,7 +227,7 @@ class _FieldsFiller:
     """The arrays of `read_fields` for one topic, filled chunk by chunk (`push`)."""
 
     def __init__(self, path: Path | str, topic: str, msgtype: str, count: int,
-                 fields: Sequence[str]) -> None:
+                 fields: Sequence[str], store: ColumnStore | None = None) -> None:
         kind = TYPES.get(msgtype)
         if kind is None:
             raise BagError(f'Topic {topic!r} in bag {path} has type {msgtype}, which '
@@ -240,7 +241,8 @@ class _FieldsFiller:
         self.capacity = count or BLOCK_MESSAGES
         self.log = np.empty(self.capacity, np.int64)
         self.stamps = np.empty(self.capacity, np.int64)
-        self.values = np.empty((self.capacity, width))
+        self.store = store          # the values go there, chunk by chunk, if given
+        self.values = np.empty((0 if store is not None else self.capacity, width))
         self.seen: dict[str, set[str]] = {p.name: set() for p in kind.strings}
         self.done = 0
 
@@ -252,12 +254,15 @@ class _FieldsFiller:
         done, end = self.done, self.done + len(payloads)
         if end > self.capacity:        # the index or metadata counted too few: grow
             self.capacity = max(end, 2 * self.capacity)
-            self.log, self.stamps, self.values = (
-                np.resize(a, (self.capacity, *a.shape[1:]))
-                for a in (self.log, self.stamps, self.values))
+            self.log, self.stamps = (np.resize(a, self.capacity) for a in (self.log, self.stamps))
+            if self.store is None:
+                self.values = np.resize(self.values, (self.capacity, self.values.shape[1]))
         self.log[done:end], self.stamps[done:end] = times, decoded.stamps_ns
+        if self.store is not None:
+            self.store.append(np.hstack([getattr(decoded, name) for name in self.columns]))
         for name, where in self.columns.items():
-            self.values[done:end, where] = getattr(decoded, name)
+            if self.store is None:
+                self.values[done:end, where] = getattr(decoded, name)
         for name, found in self.seen.items():
             value = getattr(decoded, name)
             found.update([value] if isinstance(value, str) else value)
@@ -272,15 +277,20 @@ class _FieldsFiller:
         if np.any(log[1:] < log[:-1]):     # chunks overlap in time: log-time order, stable
             order = np.argsort(log, kind='stable')
             stamps, values = stamps[order], values[order]
+            store = self.store
+            for j in range(store.width if store is not None else 0):
+                assert store is not None
+                store.set_column(j, store.column(j)[order])
         strings = {name: next(iter(v)) if len(v) == 1 else sorted(v)
                    for name, v in self.seen.items()}
         return Fields(self.msgtype, stamps, strings, values, self.columns)
 
 
 def read_fields(path: Path | str, topic: str, fields: Sequence[str],
-                msgtype: str | None = None) -> Fields:
+                msgtype: str | None = None, store: ColumnStore | None = None) -> Fields:
     """The float fields `fields` (names of io/cdr's arrays, e.g. 'position') of every
-    message of `topic`, read chunk by chunk into arrays allocated once.
+    message of `topic`, read chunk by chunk into arrays allocated once (or, with `store`,
+    appended to its channels, in the order of `fields`: `values` is then empty).
 
     Raises:
         BagError: See `topic_chunks`; no messages; not `msgtype`; a type io/cdr cannot
@@ -293,7 +303,7 @@ def read_fields(path: Path | str, topic: str, fields: Sequence[str],
         if reader.n_messages == 0:
             raise BagError(f'Topic {topic!r} in bag {path} has no messages.')
         raise wrong_type(path, topic, reader.msgtype, msgtype)
-    filler = _FieldsFiller(path, topic, reader.msgtype, reader.n_messages, fields)
+    filler = _FieldsFiller(path, topic, reader.msgtype, reader.n_messages, fields, store)
     for times, payloads in reader.chunks:
         filler.push(times, payloads)
     return filler.result()
@@ -343,9 +353,10 @@ def _one_frame(path: Path | str, topic: str, found: Fields) -> str:
     return frame
 
 
-def _imu_fields(path: Path | str, topic: str, fields: Sequence[str]) -> Fields:
+def _imu_fields(path: Path | str, topic: str, fields: Sequence[str],
+                store: ColumnStore | None = None) -> Fields:
     try:
-        return read_fields(path, topic, fields, IMU)
+        return read_fields(path, topic, fields, IMU, store)
     except CdrError as err:
         msg = f'Topic {topic!r} in bag {path}: {err}'
         raise BagError(msg) from err
@@ -367,6 +378,16 @@ def read_imu_values(path: Path | str, topic: str = '/imu/data_raw',
     fields = ('linear_acceleration',) if accel_only else ('angular_velocity',
                                                           'linear_acceleration')
     found = _imu_fields(path, topic, fields)
+    return ImuValues(found.stamps_ns, _one_frame(path, topic, found), found.values)
+
+
+def read_imu_store(path: Path | str, topic: str, store: ColumnStore,
+                   accel_only: bool = False) -> ImuValues:
+    """`read_imu_values` with the values appended to `store` chunk by chunk (6 channels,
+    or 3 with accel_only), never whole in memory: the ImuValues' `values` is empty."""
+    fields = ('linear_acceleration',) if accel_only else ('angular_velocity',
+                                                          'linear_acceleration')
+    found = _imu_fields(path, topic, fields, store)
     return ImuValues(found.stamps_ns, _one_frame(path, topic, found), found.values)
 
 

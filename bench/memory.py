@@ -9,7 +9,11 @@ report, matplotlib). The figures feed commands/resources.py.
 
     python bench/memory.py [--durations 6 30 60 120] [--rate 10000]
                            [--commands reconstruct export report] [--params dolly|full]
-                           [--work DIR] [--json FILE]
+                           [--memory-limit MB] [--work DIR] [--json FILE]
+
+--memory-limit MB: run each measured command in a memory cgroup of its own limited to MB
+(page cache included; cgroup v1 or v2, as root): a command that does not fit is killed
+and reported as failed; the cgroup's own peak (`cgroup peak`) is printed beside the RSS.
 
 --params dolly: config/j2114_dolly.yaml as shipped. full (default): the same with
 end_condition rest, a lever arm (imu_position_base), a body point and the validation
@@ -20,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -49,12 +54,43 @@ def command(*args: str) -> list[str]:
     return [sys.executable, '-m', 'rollover_kinematics.commands.main', *args]
 
 
-def measured(argv: list[str]) -> dict[str, float]:
-    """Run `argv` under /usr/bin/time -v: peak RSS (bytes), CPU and wall s."""
-    done = subprocess.run(['/usr/bin/time', '-v', *argv], cwd=REPO, capture_output=True,
-                          text=True)
+def memory_cgroup(limit_mb: float) -> tuple[Path, str]:
+    """A new memory cgroup limited to `limit_mb` (v1 where mounted, else v2): its directory
+    and the name of its peak-usage file."""
+    v1, v2 = Path('/sys/fs/cgroup/memory'), Path('/sys/fs/cgroup')
+    limit = str(int(limit_mb * 1e6))
+    if (v1 / 'memory.limit_in_bytes').exists():
+        group = v1 / f'rk-bench-{os.getpid()}'
+        group.mkdir(exist_ok=True)
+        (group / 'memory.limit_in_bytes').write_text(limit)
+        return group, 'memory.max_usage_in_bytes'
+    if (v2 / 'cgroup.controllers').exists():
+        group = v2 / f'rk-bench-{os.getpid()}'
+        group.mkdir(exist_ok=True)
+        (group / 'memory.max').write_text(limit)
+        (group / 'memory.swap.max').write_text('0')
+        return group, 'memory.peak'
+    raise SystemExit('--memory-limit: no memory cgroup to create here (cgroup v1 or v2, root)')
+
+
+def measured(argv: list[str], limit_mb: float | None = None) -> dict[str, float]:
+    """Run `argv` under /usr/bin/time -v (in a memory cgroup limited to `limit_mb` if
+    given): peak RSS (bytes), CPU and wall s (and the cgroup's peak)."""
+    group = None
+    if limit_mb is not None:
+        group, peak_file = memory_cgroup(limit_mb)
+        argv = ['sh', '-c', f'echo $$ > {group}/cgroup.procs && exec "$@"', 'sh', *argv]
+    try:
+        done = subprocess.run(['/usr/bin/time', '-v', *argv], cwd=REPO, capture_output=True,
+                              text=True)
+        cgroup_peak = float((group / peak_file).read_text()) if group is not None else 0.0
+    finally:
+        if group is not None:
+            group.rmdir()
     if done.returncode != 0:
-        raise SystemExit(f'failed ({done.returncode}): {" ".join(argv)}\n{done.stderr[-3000:]}')
+        within = f' within --memory-limit {limit_mb:g} MB' if limit_mb is not None else ''
+        raise SystemExit(f'failed ({done.returncode}){within}: {" ".join(argv)}\n'
+                         f'{done.stderr[-3000:]}')
 
     def field(label: str) -> str:
         match = re.search(rf'^\s*{re.escape(label)}: (.+)$', done.stderr, re.MULTILINE)
@@ -64,7 +100,8 @@ def measured(argv: list[str]) -> dict[str, float]:
     wall = field('Elapsed (wall clock) time (h:mm:ss or m:ss)').split(':')
     return {'rss_bytes': int(field('Maximum resident set size (kbytes)')) * 1024,
             'cpu_s': float(field('User time (seconds)')) + float(field('System time (seconds)')),
-            'wall_s': sum(float(v) * 60 ** i for i, v in enumerate(reversed(wall)))}
+            'wall_s': sum(float(v) * 60 ** i for i, v in enumerate(reversed(wall))),
+            'cgroup_peak_bytes': cgroup_peak}
 
 
 def slope(samples: list[int], values: list[float]) -> tuple[float, float]:
@@ -82,6 +119,8 @@ def main() -> int:
     parser.add_argument('--commands', nargs='+', default=['reconstruct', 'export', 'report'],
                         choices=('reconstruct', 'export', 'report'))
     parser.add_argument('--params', choices=('dolly', 'full'), default='full')
+    parser.add_argument('--memory-limit', type=float, metavar='MB',
+                        help='run each command in a memory cgroup limited to MB')
     parser.add_argument('--work', type=Path, help='keep the bags here (default: a temporary '
                                                    'directory, removed)')
     parser.add_argument('--json', type=Path, help='also write the figures here')
@@ -115,11 +154,14 @@ def main() -> int:
                         subprocess.run(runs[name], cwd=REPO, check=True,
                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
                     continue
-                figures = measured(runs[name]) | {'samples': samples, 'duration_s': duration}
+                figures = measured(runs[name], args.memory_limit) | {'samples': samples,
+                                                                     'duration_s': duration}
                 rows[name].append(figures)
                 print(f'{name:<11} {duration:6g} s {samples:9,d} samples: peak RSS '
                       f'{figures["rss_bytes"] / 1e6:8.1f} MB, CPU {figures["cpu_s"]:7.2f} s, '
-                      f'wall {figures["wall_s"]:7.2f} s', flush=True)
+                      f'wall {figures["wall_s"]:7.2f} s' + (
+                          f', cgroup peak {figures["cgroup_peak_bytes"] / 1e6:.1f} MB of '
+                          f'{args.memory_limit:g}' if args.memory_limit else ''), flush=True)
         print(f'\n{"command":<11} {"B/sample":>9} {"fixed MB":>9} {"CPU us/sample":>14}'
               f' {"CPU fixed s":>12}   ({args.params} parameters, {args.rate:g} Hz)')
         for name, found in rows.items():

@@ -42,3 +42,37 @@ def test_an_upward_import_breaks_the_layers(tmp_path):
     assert proc.returncode != 0, proc.stdout[-2000:]
     assert 'rollover_kinematics.core.constants -> rollover_kinematics.commands.main' \
         in proc.stdout, proc.stdout[-3000:]
+
+
+MODULE_LINES, FUNCTION_LINES = 600, 80     # the limits the team keeps (README "Layout")
+
+
+def size_findings(package: Path) -> list[str]:
+    """Modules over MODULE_LINES lines and functions over FUNCTION_LINES, read from source."""
+    import ast
+    found = []
+    for path in sorted(package.rglob('*.py')):
+        source = path.read_text()
+        lines = len(source.splitlines())
+        if lines > MODULE_LINES:
+            found.append(f'{path.relative_to(package.parent)}: {lines} lines')
+        for node in ast.walk(ast.parse(source)):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                length = node.end_lineno - node.lineno + 1
+                if length > FUNCTION_LINES:
+                    found.append(f'{path.relative_to(package.parent)}:{node.lineno} '
+                                 f'{node.name}: {length} lines')
+    return found
+
+
+def test_modules_and_functions_stay_under_their_size_limits():
+    assert size_findings(REPO / 'rollover_kinematics') == []
+
+
+def test_the_size_limits_can_fail(tmp_path):
+    package = tmp_path / 'pkg'
+    package.mkdir()
+    body = '\n'.join(f'    x{i} = {i}' for i in range(FUNCTION_LINES))
+    (package / 'long.py').write_text(f'def long():\n{body}\n' + '\n' * MODULE_LINES)
+    assert size_findings(package) == [f'pkg/long.py: {FUNCTION_LINES + 1 + MODULE_LINES} lines',
+                                      f'pkg/long.py:1 long: {FUNCTION_LINES + 1} lines']

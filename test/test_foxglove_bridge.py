@@ -261,3 +261,20 @@ def test_run_foxglove_serves_the_run_and_records_the_viewer_topics(bags, tmp_pat
         (transform,) = t['msg']['transforms']
         assert _stamp(transform['header']) == _stamp(o['msg']['header'])
         assert transform['transform']['translation'] == o['msg']['pose']['pose']['position']
+
+
+def test_summary_at_exit_names_the_stream_that_ended():
+    """A bridge left running (no exit_at_end) resets its counts when a stream ends; stopped
+    after it, its summary gives that stream's counts, not the zeros of the next one."""
+    from rollover_kinematics.nodes.foxglove_bridge import FoxgloveBridge
+    bridge = FoxgloveBridge.__new__(FoxgloveBridge)     # the counting alone, no node
+    bridge.channels, bridge.eos_expected, bridge.url = {outputs.ODOMETRY_TOPIC: None}, {}, 'ws:'
+    bridge.cpu_s = lambda: 0.0
+    bridge.new_stream()
+    assert bridge.summary().startswith(f'received {outputs.ODOMETRY_TOPIC} 0, /tf 0;')
+    bridge.received[outputs.ODOMETRY_TOPIC] = bridge.received[visual.TF_TOPIC] = 2501
+    bridge.new_stream()                                 # the stream ended, the next not begun
+    assert bridge.summary().startswith(
+        f'received {outputs.ODOMETRY_TOPIC} 2501, /tf 2501 (the last stream);')
+    bridge.received[outputs.ODOMETRY_TOPIC] = 7         # the next stream under way
+    assert bridge.summary().startswith(f'received {outputs.ODOMETRY_TOPIC} 7, /tf 0;')

@@ -138,6 +138,11 @@ class FoxgloveBridge(StreamNode):
                                f'{", ".join(self.static)}')
 
     def new_stream(self) -> None:
+        received = getattr(self, 'received', {})
+        if any(received.values()):    # the stream that ended, for the summary at exit
+            self.last_received: dict[str, int] | None = dict(received)
+        elif not hasattr(self, 'last_received'):
+            self.last_received = None
         self.statics: dict[str, bytes] | None = None   # their messages, once the stream started
         self.latest_ns = 0
         self.ending_at: float | None = None
@@ -195,9 +200,14 @@ class FoxgloveBridge(StreamNode):
 
     # ------------------------------------------------------------------ end
     def summary(self) -> str:
-        counts = ', '.join(f'{n} {c}' for n, c in self.received.items())
+        """The counts of the stream under way, or, when none has started since one ended
+        (a bridge left running, stopped after a stream), of the stream that ended."""
+        received, which = self.received, ''
+        if not any(received.values()) and self.last_received is not None:
+            received, which = self.last_received, ' (the last stream)'
+        counts = ', '.join(f'{n} {c}' for n, c in received.items())
         expected = ', '.join(f'{t} {n}' for t, n in self.eos_expected.items())
-        return (f'received {counts}' + (f' (announced {expected})' if expected else '')
+        return (f'received {counts}{which}' + (f' (announced {expected})' if expected else '')
                 + f'; cpu {self.cpu_s():.2f} s; {self.url}')
 
     def close(self) -> None:

@@ -14,7 +14,7 @@ from __future__ import annotations
 __all__ = [
     'BagError', 'BagWriteError', 'CdrError', 'CfcError', 'CommandError', 'DataError',
     'ExportError', 'ImportDataError', 'NodeError', 'OffsetError', 'OutputError', 'ParamError',
-    'QualityError', 'ReportError', 'RolloverError', 'RunError', 'add_context',
+    'QualityError', 'ReportError', 'RolloverError', 'RunError', 'ScratchError', 'add_context',
 ]
 
 
@@ -57,6 +57,10 @@ class CdrError(BagError):
 
 class BagWriteError(RolloverError):
     """A rosbag2 MCAP directory cannot be written or recovered."""
+
+
+class ScratchError(RolloverError):
+    """A command's scratch file cannot be written (its file system is full, or gone)."""
 
 
 class OutputError(RolloverError):

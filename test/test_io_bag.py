@@ -530,7 +530,8 @@ def test_read_fields_equals_decoding_the_whole_topic(
     read_topic_raw's messages, through the MCAP indexes and through rosbags; chunks that
     overlap in log time still give log-time order; a count too low grows the arrays."""
     from rollover_kinematics.io import bag as bagmod
-    from rollover_kinematics.io.bag import read_fields, read_imu_values
+    from rollover_kinematics.core.store import ColumnStore
+    from rollover_kinematics.io.bag import read_fields, read_imu_store, read_imu_values
 
     for path in bags[:2]:
         for item in bags[2]:
@@ -562,6 +563,11 @@ def test_read_fields_equals_decoding_the_whole_topic(
         writer.topics[first.topic].last_log_time = 0          # let the writer go back
         writer.write_batch(second.topic, second.log_time_ns, second.payloads)
     np.testing.assert_array_equal(read_imu_values(tmp_path / 'late').values, values.values)
+    for directory in (None, tmp_path):      # into a store (the reconstruct command's reader)
+        store = ColumnStore(6, directory)
+        found = read_imu_store(tmp_path / 'late', imu.topic, store)
+        np.testing.assert_array_equal(found.stamps_ns, values.stamps_ns)
+        np.testing.assert_array_equal(np.column_stack(store.columns()), values.values)
     original = bagmod.topic_chunks
     monkeypatch.setattr(bagmod, 'topic_chunks',
                         lambda *a: original(*a)._replace(n_messages=7))

@@ -124,3 +124,46 @@ def test_column_store_in_memory_and_in_files_agree(tmp_path):
         np.testing.assert_array_equal(store.column(1), values[:, 1])
         store.set_column(1, channel)
         np.testing.assert_array_equal(store.rows(0, 1000)[:, 1], -values[:, 1])
+
+
+def test_the_gravity_parameter_reaches_the_plausibility_checks():
+    """A noise-free dolly under g = 9.0 with `gravity: 9.0`: its quiet start and end are a
+    rest of that g, so no channel is flagged for holding its value there (with the
+    standard 9.80665 the rest would not be recognised and 11 end runs would be)."""
+    import dataclasses
+
+    from rollover_kinematics.core.constants import DEFAULT_STAMP_BASE_NS
+    from rollover_kinematics.sim import DollyScenario, simulate_dolly
+    sim = simulate_dolly(DollyScenario(duration_s=6.0, gravity=9.0))
+    params = dataclasses.replace(load_params(DOLLY)[0], gravity=9.0)
+    stamps = DEFAULT_STAMP_BASE_NS + np.round(sim.t * 1e9).astype(np.int64)
+    samples = ImuSamples(stamps, sim.gyro_body, sim.accel_body)
+    assert [f.message for f in reconstruct(samples, params).findings if f.kind == 'stuck'] == []
+    standard = dataclasses.replace(params, gravity=9.80665)
+    assert len([f for f in reconstruct(samples, standard).findings if f.kind == 'stuck']) > 0
+
+
+def test_a_record_too_short_for_the_bias_window_names_the_window_first():
+    """80 samples at 10 kHz: the bias window [0, 0.3] s lies outside the data (as before the
+    channels went to a store), not the filter's end padding."""
+    from rollover_kinematics.errors import OffsetError
+    params, _ = load_params(DOLLY)
+    stamps = np.arange(80, dtype=np.int64) * 100_000 + 10**18
+    accel = np.tile([0.0, 0.0, 9.80665], (80, 1)) + np.random.default_rng(0).normal(0, 1e-3,
+                                                                                    (80, 3))
+    gyro = np.random.default_rng(1).normal(0, 1e-4, (80, 3))
+    with pytest.raises(OffsetError, match=r'bias_window_s .* lies outside the data'):
+        reconstruct(ImuSamples(stamps, gyro, accel), params)
+
+
+def test_a_scratch_file_that_cannot_be_written_is_one_error(tmp_path):
+    """The scratch file system filling up while the command runs: a ScratchError naming the
+    file and TMPDIR (one line and exit 2 through the command), not a traceback."""
+    from rollover_kinematics.errors import ScratchError
+    store = ColumnStore(2, tmp_path)
+    store.append(np.ones((3, 2)))
+    (tmp_path / 'channel-1.f8').unlink()
+    (tmp_path / 'channel-1.f8').mkdir()            # a write now fails as a full disk would
+    with pytest.raises(ScratchError, match=r'channel-1\.f8: cannot write the scratch file: '
+                                           r'.*; set TMPDIR'):
+        store.append(np.ones((3, 2)))

@@ -1,13 +1,13 @@
-"""The batch reconstruction chunk by chunk (issue 10): memory flat but for the whole-record
-arrays the exact method needs.
+"""The batch reconstruction chunk by chunk (issue 10): memory flat in the record's length.
 
-What must see the whole record stays whole (core/record.prepare_record): the data-quality
-rules, the plausibility checks, the offsets, the phaseless SAE J211 filter over the whole
-channel arrays (core/cfc.cfc_filter, exactly as before) and the at-rest window. They leave
-the conditioned record, 56 bytes a sample (stamps, rates, specific force). Everything after
-it runs chunk by chunk over that record (`Prepared.sweep`, SWEEP_SAMPLES at a time): the
-attitude, gravity removal and integration (pipeline.KinematicsStream), the end condition,
-the body points, the validation accelerometer, and in the command the encoding and writing.
+What must see the whole record sees it channel by channel (core/record.prepare_store): the
+data-quality rules, the plausibility checks, the offsets, the phaseless SAE J211 filter
+(core/cfc.cfc_filter, block by block) and the at-rest window, over the record's channels
+in a core/store.ColumnStore (scratch files in the `reconstruct` command). They leave the
+conditioned record there. Everything after it runs chunk by chunk over that record
+(`Prepared.sweep`, SWEEP_SAMPLES rows read at a time): the attitude, gravity removal and
+integration (pipeline.KinematicsStream), the end condition, the body points, the
+validation accelerometer, and in the command the encoding and writing.
 
 Passes. `end_condition: rest` needs the velocity at the end window (core/drift.py): pass 1
 integrates the record for v(t1), v(t2) and the attitude over the end window; with
@@ -17,15 +17,17 @@ pass (`final_chunks`) applies the corrections, closed-form per sample given thos
 recomputes the kinematics from the conditioned record rather than keeping them (about 200
 bytes a sample); without the end condition there is one pass.
 
-Exactness. The whole-record steps are the calls they were. The chunked ones are per sample
-(gravity removal, the corrections, the rotations, the body points, the validation's
-rotation), or carried exactly: `CumulativeTrapezoid` continues numpy's sequential running
-sum, so the re-integrated displacement and the validation's double integral equal
-navigation.trapezoid_integral over the whole record bit for bit, and `EndAttitude` continues
-the sequential mean of numpy.mean(axis=0). The attitude and the two integrators inside
-KinematicsStream carry their state across chunks: the same recurrences, but the attitude's
-blocked prefix products and the integrators' running sums restart at each chunk, so their
-results differ from one call over the whole record by rounding (tests: test_batch.py).
+Exactness. The whole-record steps compute per channel what they computed over (N, 6)
+arrays; the filter's blocks carry its state (rounding aside: core/cfc.py). The chunked
+passes are per sample (gravity removal, the corrections, the rotations, the body points,
+the validation's rotation), or carried exactly: `CumulativeTrapezoid` continues numpy's
+sequential running sum, so the re-integrated displacement and the validation's double
+integral equal navigation.trapezoid_integral over the whole record bit for bit, and
+`EndAttitude` continues the sequential mean of numpy.mean(axis=0). The attitude and the
+two integrators inside KinematicsStream carry their state across chunks: the same
+recurrences, but the attitude's blocked prefix products and the integrators' running sums
+restart at each chunk, so their results differ from one call over the whole record by
+rounding (tests: test_batch.py).
 """
 from __future__ import annotations
 

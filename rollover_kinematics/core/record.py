@@ -5,8 +5,9 @@ rules (core/quality.repair_store), the plausibility checks (core/plausibility
 .check_channels), the offsets (over the bias window's rows), the at-rest end window (over
 the raw rows, a segment at a time) and the phaseless SAE J211 filter (core/cfc.cfc_filter,
 block by block), with the record's channels in a core/store.ColumnStore: in memory, or in
-files (the `reconstruct` command), so the process holds one channel (8 bytes a sample)
-and the stamps (8 more), never the record (issue 10). The filtered channels replace the
+files (the `reconstruct` command), so the process holds one channel and its filtered
+copy (16 bytes a sample), the stamps and a few per-sample temporaries (about 50 bytes a
+sample at the peak in all), never the record (issue 10). The filtered channels replace the
 raw ones in the store; `Prepared.sweep` reads them back a chunk of rows at a time for
 core/batch.py's passes. `reconstruct` joins those passes into whole arrays (for tests and
 small records).
@@ -149,7 +150,8 @@ def prepare_store(stamps_ns: np.ndarray, store: ColumnStore, params: Reconstruct
     allowed = [kind for kind, (name, _) in ALLOW.items() if getattr(params, name)]
     keep = None if is_input.all() else is_input
     plausibility = judge(check_channels(stamps if keep is None else stamps[keep],
-                                        Channels(store, keep)), source, allowed)
+                                        Channels(store, keep), gravity=params.gravity),
+                         source, allowed)
     rate = 1.0 / report.nominal_step_s
     raw = RowSlices(store, GYRO), RowSlices(store, ACCEL)
     if filter_mode == 'zero_phase':
@@ -174,15 +176,16 @@ def prepare_store(stamps_ns: np.ndarray, store: ColumnStore, params: Reconstruct
 def _offsets(stamps_ns: np.ndarray, raw: tuple[RowSlices, RowSlices],
              params: ReconstructionParams, rate_hz: float) -> Offsets:
     """The offsets of the rows up to just past the bias window (all `estimate_offsets`
-    reads: the window and the samples before it), after the filters' rate and length
-    checks (the order of the errors of a whole-record `condition`)."""
+    reads: the window and the samples before it), between the filters' rate checks and
+    their length check (the order of the errors of the whole-array filtering before)."""
     check_cfc_rate(params.accel_cfc, rate_hz)
     check_cfc_rate(params.gyro_cfc, rate_hz)
-    check_cfc_length(len(stamps_ns), rate_hz)
     t_s = stamps_to_seconds(stamps_ns, stamps_ns[0])
     stop = min(int(np.searchsorted(t_s, params.bias_window_s[1] + 1e-12, side='right')) + 1,
                len(t_s))
-    return offsets_from_params(t_s[:stop], raw[0][0:stop], raw[1][0:stop], params)
+    offsets = offsets_from_params(t_s[:stop], raw[0][0:stop], raw[1][0:stop], params)
+    check_cfc_length(len(stamps_ns), rate_hz)
+    return offsets
 
 
 def _causal(stamps_ns: np.ndarray, store: ColumnStore, params: ReconstructionParams,

@@ -1,10 +1,10 @@
 """Whole-record channels kept out of memory (issue 10: a 20-minute record in 1 GB).
 
-The batch reconstruction's whole-record steps (core/record.prepare_record) see each
+The batch reconstruction's whole-record steps (core/record.prepare_store) see each
 channel whole, one at a time, and the chunked passes read rows; neither needs the record
 in memory at once. `ColumnStore` holds the k float64 channels of a record of n samples:
 in memory (`ColumnStore(k)`), or one raw little-endian float64 file per channel in a
-directory (`ColumnStore(k, directory)`: the `reconstruct` command's temporary directory),
+directory (`ColumnStore(k, directory)`: the `reconstruct` command's scratch directory),
 read and written with explicit reads (numpy.fromfile at an offset), never mapped, so the
 process holds only what it reads: one channel (8 bytes a sample) or a block of rows.
 """
@@ -14,6 +14,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+
+from rollover_kinematics.errors import ScratchError
 
 ITEM = np.dtype('<f8')
 
@@ -57,7 +59,9 @@ class ColumnStore:
         """Channel j whole (n,), a new array the caller may change."""
         if self.directory is None:
             parts = self._memory[j]
-            return np.concatenate(parts) if len(parts) != 1 else parts[0].copy()
+            if not parts:
+                return np.empty(0)
+            return np.concatenate(parts) if len(parts) > 1 else parts[0].copy()
         return np.fromfile(self._paths[j], dtype=ITEM).astype(float, copy=False)
 
     def set_column(self, j: int, values: np.ndarray) -> None:
@@ -94,8 +98,13 @@ class ColumnStore:
             copy = np.array(values, dtype=float)
             self._memory[j] = self._memory[j] + [copy] if append else [copy]
         else:
-            with open(self._paths[j], 'ab' if append else 'wb') as file:
-                np.ascontiguousarray(values, dtype=ITEM).tofile(file)
+            try:
+                with open(self._paths[j], 'ab' if append else 'wb') as file:
+                    np.ascontiguousarray(values, dtype=ITEM).tofile(file)
+            except OSError as error:     # the file system filled up meanwhile, or went away
+                raise ScratchError(f'{self._paths[j]}: cannot write the scratch file: '
+                                   f'{error.strerror or error}; set TMPDIR to a file system '
+                                   f'with room') from None
         self._lengths[j] = self._lengths[j] + values.size if append else values.size
 
 

@@ -276,11 +276,13 @@ class _FieldsFiller:
         log, stamps, values = self.log[:n], self.stamps[:n], self.values[:n]
         if np.any(log[1:] < log[:-1]):     # chunks overlap in time: log-time order, stable
             order = np.argsort(log, kind='stable')
-            stamps, values = stamps[order], values[order]
+            stamps = stamps[order]
             store = self.store
-            for j in range(store.width if store is not None else 0):
-                assert store is not None
-                store.set_column(j, store.column(j)[order])
+            if store is None:
+                values = values[order]
+            else:
+                for j in range(store.width):
+                    store.set_column(j, store.column(j)[order])
         strings = {name: next(iter(v)) if len(v) == 1 else sorted(v)
                    for name, v in self.seen.items()}
         return Fields(self.msgtype, stamps, strings, values, self.columns)

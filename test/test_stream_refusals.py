@@ -118,6 +118,12 @@ def test_run_refuses_bad_input_in_one_line_with_exit_2(bad, tmp_path, layout, ki
     (['--imu-topic', '/no/such'], "no topic '/no/such'"),
     (['--domain-id', '300'], '--domain-id must be in 0..232'),
     (['--foxglove', 'localhost'], '--foxglove must be [HOST:]PORT'),
+    (['--wait-for-subscribers', '/rollover/odometry=0'],
+     "--wait-for-subscribers: '/rollover/odometry=0' is not TOPIC or TOPIC=N"),
+    (['--wait-for-subscribers', '/rollover/odom'],
+     '--wait-for-subscribers: /rollover/odom is not a topic the graph publishes'),
+    (['--wait-for-subscribers', '/rollover/accel', '--wait-for-subscribers-timeout', '0'],
+     '--wait-for-subscribers-timeout must be > 0 s'),
 ])
 def test_run_refuses_bad_arguments_before_starting(bad, tmp_path, args, reason):
     bags, params = bad
@@ -125,6 +131,29 @@ def test_run_refuses_bad_arguments_before_starting(bad, tmp_path, args, reason):
     proc = _run(str(bags['motion']), '-o', str(out), '--params', str(params), *args)
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.count('\n') == 1 and reason in proc.stderr, proc.stderr
+    _nothing_left(out)
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('layout, node, matched', [('composed', 'imu_pipeline', 0),
+                                                   ('separate', 'kinematics_integrator', 1)])
+def test_run_waiting_for_subscribers_that_never_come_names_the_topic_with_exit_2(
+        bad, tmp_path, layout, node, matched):
+    """--wait-for-subscribers: /rollover/euler never gets 2 subscriptions (the separate
+    layout's recorder is 1), so the stream never starts; after the timeout one line names
+    the node and the topic, exit 2, nothing left."""
+    bags, params = bad
+    out = tmp_path / 'out'
+    proc = _run(str(bags['one']), '-o', str(out), '--params', str(params), '--layout', layout,
+                '--wait-for-subscribers', '/rollover/euler=2',
+                '--wait-for-subscribers-timeout', '3')
+    assert proc.returncode == 2, proc.stderr[-4000:]
+    assert 'Traceback' not in proc.stderr, proc.stderr[-4000:]
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last == (f'rollover-kinematics run: error: node {node} exited with status 2: '
+                    f'/rollover/euler: {matched} of 2 subscriptions matched after 3 s '
+                    '(wait_for_subscribers)'), last
+    assert 'playing' not in proc.stderr     # the player never started
     _nothing_left(out)
 
 

@@ -34,6 +34,14 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                              'Foxglove WebSocket protocol) on HOST:PORT (host 127.0.0.1 '
                              'unless given; port 0 = any free one, logged); the stream '
                              'starts when a viewer subscribes, or after 30 s')
+    parser.add_argument('--wait-for-subscribers', action='append', default=[],
+                        metavar='TOPIC[=N]',
+                        help='start the stream only once this output topic has N (1) '
+                             'matched subscriptions, e.g. a downstream node with volatile '
+                             'QoS started before the graph (repeat for more topics)')
+    parser.add_argument('--wait-for-subscribers-timeout', type=float, default=60.0,
+                        metavar='S', help='--wait-for-subscribers: fail (exit 2, naming the '
+                                          'topic) after this many s (default 60)')
     parser.add_argument('--imu-topic', default='/imu/data_raw', help='IMU topic (/imu/data_raw)')
     parser.add_argument('--timeout', type=float, default=3600.0, help='give up after this many s')
     parser.add_argument('--force', action='store_true', help='replace an existing output')
@@ -60,6 +68,8 @@ def run(args: argparse.Namespace) -> int:
     out = run_graph(args.input, args.output, args.params, args.rate, args.filter_mode,
                     args.publish_rate, args.layout, args.imu_topic, args.force,
                     args.timeout, echo=not args.quiet, domain_id=args.domain_id,
-                    on_start=announce, foxglove=args.foxglove)
+                    on_start=announce, foxglove=args.foxglove,
+                    wait_for_subscribers=args.wait_for_subscribers,
+                    wait_for_subscribers_s=args.wait_for_subscribers_timeout)
     print(out)
     return 0

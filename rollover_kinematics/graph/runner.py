@@ -20,6 +20,7 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Sequence
 from pathlib import Path
 
 from rollover_kinematics.errors import RolloverError, RunError
@@ -40,6 +41,8 @@ NODE_MODULES = {
     'foxglove_bridge': 'rollover_kinematics.nodes.foxglove_bridge',
 }
 LIVE_PACE = 1.5           # live_pace = this x --rate (nodes/publishing.Outbox)
+PLAYER_WAIT_S = 60.0       # the player's wait for its subscribers and wait_for_nodes
+WAIT_FOR_SUBSCRIBERS_S = 60.0   # --wait-for-subscribers: how long the pipeline waits
 FOXGLOVE_WAIT_S = 30.0     # how long the stream waits for a Foxglove viewer to subscribe
 LAYOUTS = ('separate', 'composed')
 STOP_GRACE_S = 10.0
@@ -67,10 +70,15 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
                    imu_topic: str = '/imu/data_raw', overwrite: bool = False,
                    python: str | None = None,
                    extra: dict[str, list[str]] | None = None,
-                   foxglove: str | None = None) -> dict[str, list[str]]:
+                   foxglove: str | None = None,
+                   wait_for_subscribers: Sequence[str] = (),
+                   wait_for_subscribers_s: float = WAIT_FOR_SUBSCRIBERS_S) -> dict[str, list[str]]:
     """{node process name: argv} of the graph (player last); with `foxglove` ([HOST:]PORT)
     also foxglove_bridge, which the player waits for (and it for a viewer, at most
-    FOXGLOVE_WAIT_S)."""
+    FOXGLOVE_WAIT_S). `wait_for_subscribers` ('TOPIC' or 'TOPIC=N'): the conditioner and
+    the integrator take no input (and the player, which waits for them, does not start)
+    until those of their output topics have 1 (N) matched subscriptions, at most
+    `wait_for_subscribers_s` (then they exit 2 naming the topic)."""
     if layout not in LAYOUTS:
         raise RunError(f'--layout must be one of {", ".join(LAYOUTS)}', 2)
     python = python or sys.executable
@@ -85,6 +93,13 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
 
     conditioner = [_p('imu_topic', imu_topic)]
     integrator = [_p('publish_rate_hz', float(publish_rate))]
+    player_wait_s = PLAYER_WAIT_S
+    if wait_for_subscribers:
+        gate = [_p('wait_for_subscribers', list(wait_for_subscribers)),
+                _p('wait_for_subscribers_s', float(wait_for_subscribers_s))]
+        conditioner += gate
+        integrator += gate
+        player_wait_s = max(player_wait_s, float(wait_for_subscribers_s) + PLAYER_WAIT_S)
     if rate > 0:   # live: backlogs (the bias window's results) spread over time
         conditioner.append(_p('live_pace', LIVE_PACE * float(rate)))
         integrator.append(_p('live_pace', LIVE_PACE * float(rate)))
@@ -113,7 +128,7 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
         wait_for.append('foxglove_bridge')
     commands['bag_player'] = cmd('bag_player', _p('bag', str(source)), _p('rate', float(rate)),
                                  _p('topics', [imu_topic]), _p('wait_for_nodes', wait_for),
-                                 _p('wait_for_subscribers_s', 60.0))
+                                 _p('wait_for_subscribers_s', player_wait_s))
     return commands
 
 
@@ -447,6 +462,26 @@ def foxglove_address(text: str) -> str:
     return f'{host or "127.0.0.1"}:{int(port)}'
 
 
+def check_wait_for(entries: Sequence[str], timeout_s: float, point_names=()) -> None:
+    """RunError (status 2) for a --wait-for-subscribers entry that is not TOPIC[=N] or
+    names a topic the graph does not publish on DDS, or a timeout that is not > 0."""
+    from rollover_kinematics.errors import ParamError
+    from rollover_kinematics.io import outputs
+    try:
+        wanted = outputs.subscriber_counts(entries)
+    except ParamError as error:
+        raise RunError(f'--{error}'.replace('wait_for_subscribers', 'wait-for-subscribers'),
+                       2) from None
+    live = [outputs.IMU_FILTERED_TOPIC] + [t.topic for t in outputs.output_topics(
+        outputs.INTEGRATOR, tuple(point_names))]
+    for topic in wanted:
+        if topic not in live:
+            raise RunError(f'--wait-for-subscribers: {topic} is not a topic the graph '
+                           f'publishes (those are {", ".join(live)})', 2)
+    if wanted and not timeout_s > 0:
+        raise RunError(f'--wait-for-subscribers-timeout must be > 0 s, got {timeout_s:g}', 2)
+
+
 def check_options(rate: float, publish_rate: float, timeout_s: float,
                   domain_id: int | None, foxglove: str | None = None) -> None:
     """RunError (status 2) for an option out of range (named as on the command line)."""
@@ -467,7 +502,9 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
               layout: str = 'composed', imu_topic: str = '/imu/data_raw',
               overwrite: bool = False, timeout_s: float = 600.0, echo: bool = True,
               extra: dict[str, list[str]] | None = None, domain_id: int | None = None,
-              on_start=None, foxglove: str | None = None) -> Path:
+              on_start=None, foxglove: str | None = None,
+              wait_for_subscribers: Sequence[str] = (),
+              wait_for_subscribers_s: float = WAIT_FOR_SUBSCRIBERS_S) -> Path:
     """Run the graph from bag `source` to bag `out`; RunError if anything fails.
 
     The recorder writes into a staging folder beside `out`; only a run that ends well
@@ -483,6 +520,9 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
     (default: a private one); `on_start(env)` is called with the nodes' environment
     before they start. `foxglove` ([HOST:]PORT): also serve the outputs live to Foxglove
     (foxglove_bridge); the stream starts when a viewer subscribes, or after FOXGLOVE_WAIT_S.
+    `wait_for_subscribers` ('TOPIC' or 'TOPIC=N', output topics published on DDS): the
+    stream starts only once each has 1 (N) matched subscriptions; after
+    `wait_for_subscribers_s` run fails with exit status 2 naming the topic.
     """
     import json
     import shutil
@@ -492,7 +532,8 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
     check_options(rate, publish_rate, timeout_s, domain_id, foxglove)
     check_input(source, imu_topic)
     check_output(out, (source, params), overwrite, not_a_bag_dir)   # OutputError, exit 2
-    load_params(params)          # the file is checked here, one line naming file and key
+    reconstruction, _ = load_params(params)   # checked here, one line naming file and key
+    check_wait_for(wait_for_subscribers, wait_for_subscribers_s, reconstruction.point_names)
     env = child_env(domain_id)
     if layout not in LAYOUTS:
         raise RunError(f'--layout must be one of {", ".join(LAYOUTS)}', 2)
@@ -507,7 +548,9 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
         recorded = staging / out.name
         aside = out.with_name(out.name + '.incomplete')
         commands = graph_commands(source, recorded, params, rate, filter_mode, publish_rate,
-                                  layout, imu_topic, False, extra=extra, foxglove=foxglove)
+                                  layout, imu_topic, False, extra=extra, foxglove=foxglove,
+                                  wait_for_subscribers=wait_for_subscribers,
+                                  wait_for_subscribers_s=wait_for_subscribers_s)
         graph = Graph(commands, env, echo, require_end=True)
         # if `run` dies, the recorder itself moves its bag to OUT.incomplete (node_main)
         # (the recorder process, or imu_pipeline recording in its own process)

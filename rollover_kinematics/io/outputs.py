@@ -22,6 +22,7 @@ from rollover_kinematics.core.pipeline import (ImuSamples, Kinematics, Kinematic
                                                stamps_to_seconds)
 from rollover_kinematics.core.points import PointKinematics, angular_acceleration
 from rollover_kinematics.core.summary import Truth
+from rollover_kinematics.errors import ParamError
 from rollover_kinematics.io import cdr, qos, visual
 from rollover_kinematics.io.mcap_writer import TopicArrays
 
@@ -214,6 +215,23 @@ class ResolvedTopic(NamedTuple):
     row: OutputTopic
     topic: str
     point: str               # '' unless the row is per point
+
+
+def subscriber_counts(entries) -> dict[str, int]:
+    """{topic: matched subscriptions wanted} of the nodes' `wait_for_subscribers` entries
+    (`run --wait-for-subscribers`): 'TOPIC' (1) or 'TOPIC=N' (N >= 1); ParamError naming
+    the entry otherwise."""
+    wanted: dict[str, int] = {}
+    for entry in entries:
+        text = str(entry).strip()
+        topic, sep, count = text.rpartition('=')
+        if not sep:
+            topic, count = text, '1'
+        if not topic or not count.isdigit() or int(count) < 1:
+            raise ParamError(f'wait_for_subscribers: {entry!r} is not TOPIC or TOPIC=N '
+                             '(N >= 1)')
+        wanted[topic] = max(wanted.get(topic, 0), int(count))
+    return wanted
 
 
 def output_topics(publisher: str | None = None, point_names: tuple[str, ...] | list[str] = (),

@@ -154,6 +154,8 @@ def build() -> list:
         integrator.destroy_node()
         raise
     integrator.recording = conditioner.recording = recording
+    if conditioner.gate is not None and integrator.gate is not None:
+        conditioner.gate.add(integrator.gate)    # the conditioner takes both nodes' input
     # What start-up made (modules, rclpy, numpy, scipy: most of the tracked objects)
     # stays: out of the collector's way, a full collection mid-stream took 35-60 ms
     # (a live stream's latency); after the freeze it scans only what the stream made.

@@ -38,6 +38,7 @@ from rollover_kinematics.nodes.publishing import Outbox, PolledSubscription, raw
 from rollover_kinematics.nodes.qos import data_qos, latched_qos, max_in_flight
 from rollover_kinematics.nodes.stream_node import TICK_PERIOD_S, StreamNode
 from rollover_kinematics.nodes.stream_stats import Inbox, StreamStats
+from rollover_kinematics.nodes.subscriber_gate import SubscriberGate
 
 NAME = 'imu_conditioner'
 
@@ -107,6 +108,7 @@ class ImuConditioner(StreamNode):
         self.quality_pub = self.create_publisher(DiagnosticArray, outputs.DATA_QUALITY_TOPIC,
                                                  latched_qos())
         self.sent[self.out_name] = 0
+        self.gate = SubscriberGate(self, [self.pub], self.values)
         self.streams = 0
         self.new_stream()
         self.start_timer(TICK_PERIOD_S, self._tick)
@@ -136,7 +138,8 @@ class ImuConditioner(StreamNode):
 
     # ------------------------------------------------------------------ input
     def blocked(self) -> bool:
-        if self.outbox or self.max_in_flight_of([self.out_name]) > self.max_in_flight // 2:
+        if self.waiting_for_subscribers() or self.outbox or \
+                self.max_in_flight_of([self.out_name]) > self.max_in_flight // 2:
             return True
         return self.handoff is not None and self.handoff.blocked()
 

@@ -41,6 +41,7 @@ from rollover_kinematics.nodes.publishing import (
 from rollover_kinematics.nodes.qos import data_qos, latched_qos, max_in_flight
 from rollover_kinematics.nodes.stream_node import TICK_PERIOD_S, StreamNode
 from rollover_kinematics.nodes.stream_stats import Inbox, StreamStats
+from rollover_kinematics.nodes.subscriber_gate import SubscriberGate
 
 NAME = 'kinematics_integrator'
 
@@ -93,6 +94,7 @@ class KinematicsIntegratorNode(StreamNode):
                              pace=self.number('live_pace', 0.0))
         for name in self.out_names:
             self.sent[name] = 0
+        self.gate = SubscriberGate(self, self.pubs, self.values)
         self.in_name = 'direct hand-off'
         self.input: PolledSubscription | None = None
         if not direct:
@@ -183,9 +185,10 @@ class KinematicsIntegratorNode(StreamNode):
         self.waiting = []
 
     def blocked(self) -> bool:
-        """Results wait to be published, or more than half `max_in_flight` output
-        samples are not yet taken downstream."""
-        return bool(self.outbox) or \
+        """The outputs of wait_for_subscribers lack their subscribers, results wait to be
+        published, or more than half `max_in_flight` output samples are not yet taken
+        downstream."""
+        return self.waiting_for_subscribers() or bool(self.outbox) or \
             self.max_in_flight_of(self.out_names) > self.max_in_flight // 2
 
     def _tick(self) -> None:

@@ -58,6 +58,15 @@ PROCESSING_PARAMS = [
                                  'input is taken while more than half are in flight'),
     Param('gap_limit_s', 0.0, 'report stamp steps longer than this as gaps (0 = 1.5 x the '
                               'median step)'),
+    # nodes/subscriber_gate.py
+    Param('wait_for_subscribers', [], "output topics ('TOPIC', or 'TOPIC=N' for N) that "
+                                      'must each have 1 (N) matched subscriptions before '
+                                      'the node takes input and reports progress (so a '
+                                      'player waiting for it starts only then); topics '
+                                      'the node does not publish are ignored',
+          'string_array'),
+    Param('wait_for_subscribers_s', 60.0, 'wait_for_subscribers: give up after this long, '
+                                          's (exit status 2, naming the topic)'),
 ]
 
 

@@ -56,6 +56,7 @@ from rollover_kinematics.nodes.node_params import Param
 from rollover_kinematics.nodes.qos import latched_qos
 from rollover_kinematics.nodes.ticking import TickWatch, steady_timer
 from rollover_kinematics.nodes.stream_stats import StreamStats, Trace
+from rollover_kinematics.nodes.subscriber_gate import SubscriberGate
 
 EOS_TOPIC = '/rollover/end_of_stream'
 PROGRESS_TOPIC = '/rollover/progress'
@@ -67,6 +68,11 @@ CONSUMER_CHECK_S = 0.5       # how often the consumers' subscriptions are looked
 END_GRACE_S = 5.0            # a consumer that took everything: its end of stream awaited
 PUBLISHER_GONE_S = 1.0       # an input without publishers this long (no end of stream)
 UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'   # what the graph says before a node's name is known
+
+
+def _full_name(info) -> str:
+    """The fully qualified node name of a TopicEndpointInfo."""
+    return info.node_namespace.rstrip('/') + '/' + info.node_name
 
 
 class StreamNode(Node):
@@ -115,6 +121,7 @@ class StreamNode(Node):
         self.consumers: dict[str, dict[str, tuple[int, float]]] = {}  # topic -> node -> (n, t)
         self._sending_since: dict[str, float] = {}   # topic -> when in_flight first saw it sent
         self._matched: dict[str, tuple[float, bool]] = {}   # topic -> (checked at, any sub)
+        self.gate: SubscriberGate | None = None     # wait_for_subscribers (subscriber_gate.py)
         self.reporters: set[str] = set()
         self.gone: dict[str, dict[str, int]] = {}   # topic -> consumer -> taken when it went
         self.consumer_ends: dict[str, int] = {}     # consumer -> level of its end of stream
@@ -400,7 +407,8 @@ class StreamNode(Node):
         """Publish the counts taken so far (at most every PROGRESS_PERIOD_S / 4, and
         unchanged counts at most once a second, unless `force`)."""
         import rclpy
-        if not self.taken or not rclpy.ok(context=self.context):
+        if not self.taken or not rclpy.ok(context=self.context) or \
+                (self.gate is not None and not self.gate.open):
             return
         now = time.monotonic()
         state = dict(self.taken)
@@ -461,6 +469,12 @@ class StreamNode(Node):
             self._matched[topic] = (now, matched)
         return matched
 
+    def waiting_for_subscribers(self) -> bool:
+        """True while an output topic of wait_for_subscribers lacks its matched
+        subscriptions (no input is taken, no progress reported); NodeError (exit
+        status 2) after wait_for_subscribers_s (subscriber_gate.py)."""
+        return self.gate is not None and self.gate.closed()
+
     def max_in_flight_of(self, topics: Iterable[str]) -> int:
         """The largest `in_flight` of `topics`."""
         topics = list(topics)
@@ -484,7 +498,7 @@ class StreamNode(Node):
                 infos = self.get_subscriptions_info_by_topic(topic)
             except Exception:  # noqa: BLE001 - the context may be shutting down
                 return
-            names = {(i.node_namespace.rstrip('/') + '/' + i.node_name) for i in infos}
+            names = {_full_name(i) for i in infos}
             unknown = sum(1 for i in infos if i.node_name == UNKNOWN_NODE)
             for name in live:
                 taken, t = nodes[name]

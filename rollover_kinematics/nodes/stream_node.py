@@ -32,10 +32,13 @@ it takes and sends, and speaks the graph's end-of-stream and flow-control protoc
   message while the writer lives) or is gone. A consumer whose input publisher vanishes
   without an end of stream (after PUBLISHER_GONE_S) ends its stream with a loss report
   instead of waiting for it forever.
-  While a topic has a matched subscriber but no consumer has reported on it yet (a
-  node just started: its progress topic may match after its data topic), everything
-  sent counts as in flight, for at most FIRST_REPORT_S from the first send: a history
-  of DATA_DEPTH (4000) would else overflow before the first report.
+  While a topic has a matched subscriber that may still report but no consumer has
+  reported on it yet (a node just started: its progress topic may match after its data
+  topic), everything sent counts as in flight, for at most FIRST_REPORT_S from the first
+  send: a history of DATA_DEPTH (4000) would else overflow before the first report. A
+  subscriber whose node has no publisher on /rollover/progress NON_REPORTER_S after it
+  was first seen is not one (a plain consumer): it does not hold the stream (it held a
+  live stream for 5 s, then released the backlog at once: docs/consuming.md).
 * `/rollover/initial_orientation` (geometry_msgs/QuaternionStamped, transient-local):
   q_world_base at the first sample (stamp = the first sample's stamp, i.e. the
   integrator's time origin), from the conditioner's bias window.
@@ -63,6 +66,7 @@ PROGRESS_TOPIC = '/rollover/progress'
 PROGRESS_PERIOD_S = 0.02
 TICK_PERIOD_S = 0.002
 FIRST_REPORT_S = 5.0         # a matched subscriber's first progress report is waited for this long
+NON_REPORTER_S = 1.0         # a subscriber without a progress publisher this long does not report
 SILENT_WARN_S = 5.0          # warn of a consumer that has taken nothing for this long
 CONSUMER_CHECK_S = 0.5       # how often the consumers' subscriptions are looked up
 END_GRACE_S = 5.0            # a consumer that took everything: its end of stream awaited
@@ -121,6 +125,7 @@ class StreamNode(Node):
         self.consumers: dict[str, dict[str, tuple[int, float]]] = {}  # topic -> node -> (n, t)
         self._sending_since: dict[str, float] = {}   # topic -> when in_flight first saw it sent
         self._matched: dict[str, tuple[float, bool]] = {}   # topic -> (checked at, any sub)
+        self._first_seen: dict[str, float] = {}     # subscriber node -> when first seen
         self.gate: SubscriberGate | None = None     # wait_for_subscribers (subscriber_gate.py)
         self.reporters: set[str] = set()
         self.gone: dict[str, dict[str, int]] = {}   # topic -> consumer -> taken when it went
@@ -465,9 +470,36 @@ class StreamNode(Node):
             return False
         checked, matched = self._matched.get(topic, (-1.0, False))
         if now - checked > PROGRESS_PERIOD_S:      # a graph query: not on every call
-            matched = self.count_subscribers(topic) > 0
+            matched = self._may_report(topic, now)
             self._matched[topic] = (now, matched)
         return matched
+
+    def _may_report(self, topic: str, now: float) -> bool:
+        """Whether a subscriber of `topic` may still send a first progress report: its
+        node publishes on /rollover/progress, is not known by name yet, or was first seen
+        less than NON_REPORTER_S ago (its progress publisher may be discovered later)."""
+        try:
+            subscribers = self.get_subscriptions_info_by_topic(topic)
+            reporters = {_full_name(i) for i in self.get_publishers_info_by_topic(PROGRESS_TOPIC)}
+        except Exception:  # noqa: BLE001 - the context may be shutting down
+            return False
+        for info in subscribers:
+            name = _full_name(info)
+            first = self._first_seen.setdefault(name, now)
+            if info.node_name == UNKNOWN_NODE or name in reporters or now - first < NON_REPORTER_S:
+                return True
+        return False
+
+    def _note_subscribers(self, now: float) -> None:
+        """When each subscriber node of the topics this node sends was first seen."""
+        for topic in self.sent:
+            try:
+                infos = self.get_subscriptions_info_by_topic(topic)
+            except Exception:  # noqa: BLE001 - the context may be shutting down
+                return
+            for info in infos:
+                if info.node_name != UNKNOWN_NODE:
+                    self._first_seen.setdefault(_full_name(info), now)
 
     def waiting_for_subscribers(self) -> bool:
         """True while an output topic of wait_for_subscribers lacks its matched
@@ -489,6 +521,9 @@ class StreamNode(Node):
         if not force and now - self._consumers_t < CONSUMER_CHECK_S:
             return
         self._consumers_t = now
+        if not any(self.sent.values()) or any(now - t < FIRST_REPORT_S
+                                              for t in self._sending_since.values()):
+            self._note_subscribers(now)     # before the stream and while first reports count
         for topic, nodes in self.consumers.items():
             gone = self.gone.setdefault(topic, {})
             live = [name for name in nodes if name not in gone]

@@ -4,11 +4,14 @@ the live graph (rate 1.0, causal, --publish-rate 1000, composed), as test/test_o
 runs it: received / published (the integrator's end-of-stream count) per run.
 
     python bench/probe_live.py [--runs 5] [--qos 10|tl4000|v4000] [--pace 1.5] [--seconds 2.5]
+                               [--no-wait]
 
 --qos: the probe's subscriptions: `10` (the example as written: reliable, volatile, keep
 last 10), `tl4000` (reliable, transient-local, keep last 4000: the data QoS), `v4000`
 (reliable, volatile, keep last 4000); the example's code is not changed, its
-create_subscription is given the other profile. --pace: the pipeline's live_pace (0 = off;
+create_subscription is given the other profile. The graph waits for the probe's two
+subscriptions (`run --wait-for-subscribers /rollover/odometry --wait-for-subscribers
+/rollover/accel`) unless --no-wait. --pace: the pipeline's live_pace (0 = off;
 `run` sets 1.5 at rate 1.0). --cost: also the probe's own ceiling (pairs/s and CPU per
 pair when fed as fast as DDS delivers, no loss). Figures, never assertions; the machine's
 load is printed with them. Private ROS_DOMAIN_ID, loopback-only Fast DDS profile.
@@ -89,7 +92,11 @@ def as_counter(qos: str) -> None:
           flush=True)
 
 
-def one_run(bag: Path, work: Path, qos: str, pace: float) -> tuple[int, int, int, float]:
+WAIT_FOR = ['/rollover/odometry', '/rollover/accel']
+
+
+def one_run(bag: Path, work: Path, qos: str, pace: float,
+            wait: bool = True) -> tuple[int, int, int, float]:
     """(odometry received, accel received, odometry published, graph s) of one live run."""
     from rollover_kinematics.graph.runner import Graph, child_env, graph_commands
     env = child_env()
@@ -97,7 +104,8 @@ def one_run(bag: Path, work: Path, qos: str, pace: float) -> tuple[int, int, int
     consumer = [sys.executable, __file__, f'--as-{CONSUMER}', qos]
     side = Graph({'occupant_probe': consumer}, env, echo=False)
     graph = Graph(graph_commands(bag, work / 'rec', PARAMS, 1.0, 'causal', 1000.0, 'composed',
-                                 extra=extra), env, echo=False, require_end=True)
+                                 extra=extra, wait_for_subscribers=WAIT_FOR if wait else ()),
+                  env, echo=False, require_end=True)
     side.start()
     try:
         deadline = time.monotonic() + 120
@@ -136,6 +144,8 @@ def main() -> int:
     parser.add_argument('--qos', default='10')
     parser.add_argument('--pace', type=float, default=1.5)
     parser.add_argument('--seconds', type=float, default=2.5)
+    parser.add_argument('--no-wait', action='store_true',
+                        help='start the stream without waiting for the probe to match')
     parser.add_argument('--consumer', choices=('probe', 'counter'), default='probe',
                         help='the example, or a node that only counts (raw, no work)')
     parser.add_argument('--as-probe', help=argparse.SUPPRESS)
@@ -158,9 +168,10 @@ def main() -> int:
             work = tmp / f'run{run}'
             work.mkdir()
             odometry, accel, published, seconds = one_run(tmp / 'sim', work, args.qos,
-                                                          args.pace)
+                                                          args.pace, not args.no_wait)
             rows.append((odometry, accel, published))
-            print(f'run {run + 1}: {args.consumer}, qos {args.qos}, live_pace '
+            print(f'run {run + 1}: {args.consumer}, qos {args.qos}, '
+                  f'{"no wait" if args.no_wait else "waited for"}, live_pace '
                   f'{args.pace:g}: received {odometry}/{published} odometry, '
                   f'{accel}/{published} accel '
                   f'(graph {seconds:.1f} s, load {os.getloadavg()[0]:.1f})', flush=True)

@@ -6,7 +6,10 @@ publish_rate_hz 1000, composed (the live output paced, live_pace 1.5, as `run` s
 It must receive every message the integrator publishes (its count equals the integrator's
 end-of-stream count) and publish the head's acceleration by the rigid-body formula of
 core/points.py. A listener (this file run as a script) records its output and the
-end-of-stream messages. No fixed sleeps: every wait is on a condition with a timeout.
+end-of-stream messages. The stream must stay live beside it: no sample published more than
+LIVE_LAG_S after the player sent it (the nodes' traces, ROLLOVER_KINEMATICS_TRACE_DIR);
+a consumer that does not report progress held the pipeline for 5 s, a 3.5 s stall
+mid-stream. No fixed sleeps: every wait is on a condition with a timeout.
 """
 from __future__ import annotations
 
@@ -26,9 +29,11 @@ from test_stream_faults import wait_for  # conditions with a timeout, no fixed s
 REPO = Path(__file__).resolve().parents[1]
 PARAMS = REPO / 'config' / 'j2114_dolly.yaml'
 PROBE = REPO / 'examples' / 'occupant_probe.py'
+BENCH = REPO / 'bench' / 'probe_live.py'     # --as-probe QOS: the example with another QoS
 HEAD = (0.0, 0.35, 0.6)
 OUTPUT = '/occupant/head/accel'
 TIMEOUT_S = 240
+LIVE_LAG_S = 2.0     # normal: the bias window's 0.3 s, caught up at 1.5x; the stall was 3.5 s
 
 
 def _last(lines, pattern: str):
@@ -38,23 +43,34 @@ def _last(lines, pattern: str):
 
 @pytest.mark.ros
 @pytest.mark.slow
-def test_occupant_probe_gets_every_message_and_the_rigid_body_acceleration(tmp_path):
+@pytest.mark.parametrize('qos', ['data', 'volatile'])
+def test_occupant_probe_gets_every_message_and_the_rigid_body_acceleration(tmp_path, qos):
+    """qos 'data': the example as it is (transient-local). 'volatile': its subscriptions
+    given reliable, volatile, keep last 4000 (bench/probe_live.py --as-probe v4000), the
+    graph started with wait_for_subscribers on its two topics (run --wait-for-subscribers):
+    a volatile reader gets only what is published after its match."""
     from rollover_kinematics.commands.simulate import simulate_bag
     from rollover_kinematics.core import quaternion as quat
     from rollover_kinematics.core.points import relative_acceleration_base
     from rollover_kinematics.graph.runner import Graph, child_env, graph_commands
     from rollover_kinematics.io import cdr, outputs
     from rollover_kinematics.io.bag import read_topic_raw
+    from rollover_kinematics.nodes.stream_stats import TRACE_ENV
 
     simulate_bag(tmp_path / 'sim', 10000.0, 2.5, 'none', 0)
     env = child_env()
     heard = tmp_path / 'heard.npz'
+    probe = [str(PROBE)] if qos == 'data' else [str(BENCH), '--as-probe', 'v4000']
     side = Graph({
-        'occupant_probe': [sys.executable, str(PROBE), '--ros-args', '-p',
+        'occupant_probe': [sys.executable, *probe, '--ros-args', '-p',
                            f'head_position_base:={list(HEAD)}'],
         'listener': [sys.executable, __file__, str(heard)]}, env, echo=False)
+    trace = tmp_path / 'trace'
+    wait = [outputs.ODOMETRY_TOPIC, outputs.ACCEL_TOPIC] if qos == 'volatile' else []
     graph = Graph(graph_commands(tmp_path / 'sim', tmp_path / 'rec', PARAMS, 1.0, 'causal',
-                                 1000.0, 'composed'), env, echo=False, require_end=True)
+                                 1000.0, 'composed', wait_for_subscribers=wait),
+                  {**env, TRACE_ENV: str(trace)},
+                  echo=False, require_end=True)
     side.start()
     try:
         wait_for(lambda: all(any(word in x for x in side.tails[name]) for name, word in
@@ -86,6 +102,13 @@ def test_occupant_probe_gets_every_message_and_the_rigid_body_acceleration(tmp_p
     assert odometry_n == announced[outputs.ODOMETRY_TOPIC] > 2000      # 2.5 s at 1 kHz
     assert accel_n == announced[outputs.ACCEL_TOPIC] == odometry_n
     assert published == odometry_n == len(data['rows'])
+
+    # live: each sample published within LIVE_LAG_S of the player's sending it
+    sent_stamps, sent_t = np.load(trace / 'bag_player.npz')['sent']
+    out_stamps, out_t = np.load(trace / 'kinematics_integrator.npz')['published']
+    lag_s = (out_t - sent_t[np.searchsorted(sent_stamps, out_stamps)]) / 1e9
+    print(f'player -> published lag: median {np.median(lag_s):.3f} s, max {lag_s.max():.3f} s')
+    assert len(out_stamps) == odometry_n and lag_s.max() < LIVE_LAG_S, lag_s.max()
 
     # the rigid-body formula of core/points.py on what was recorded (imu_pipeline records
     # every result; the probe got the published ones, every k-th: the same messages)

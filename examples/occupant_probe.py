@@ -19,20 +19,23 @@ relative to the CG, m, base_link) on /occupant/head/accel (geometry_msgs/AccelSt
 frame world, the samples' stamp, angular = the angular acceleration, world; the same
 QoS). Once a second it logs how many messages it has received and published.
 
-QoS: the examples' default `10` (reliable, volatile, keep last 10) does not get every
-message here, and neither does a deeper volatile reader; the data QoS does. Measured
-live (run --rate 1.0, causal, --publish-rate 1000, composed; 2501 odometry and 2501
-accel messages; a loaded 2-core machine, Fast DDS 2.14 of the Jazzy wheels; the live
-output paced at 1.5x, live_pace; bench/probe_live.py): `10` received 167, 136, 67, 955
-and 467 of 2501 odometry messages in 5 runs (48 in 1 run and 567, 21, 0 in 3 runs
-unpaced); a node that only counts (raw, no work, so it keeps up whatever the load) with
-`10` 419, 1656, 142 (paced) and 1012, 1207, 922 (unpaced); volatile keep last 4000 357,
-344 and 2501; transient-local keep last 4000 all 2501 in 5 of 5 runs (and in its test).
-This node itself needs about 470 us of CPU per odometry/accel pair (rclpy's
-executor and deserialisation), so at 1 kHz it needs half a core and barely keeps up on
-a loaded machine: a volatile reader that falls behind here loses messages and at times
-stops receiving altogether, whatever its depth; the transient-local reader of the data
-QoS does not.
+QoS: the data QoS, because the examples' default `10` (reliable, volatile, keep last 10)
+cannot get every message of a 1 kHz topic here. Causes, measured (docs/consuming.md,
+"Rates and bursts"; run --rate 1.0, causal, --publish-rate 1000, composed; 2501 odometry
+and 2501 accel messages; a 2-core machine, Fast DDS 2.14 of the Jazzy wheels;
+bench/probe_live.py): (1) a volatile reader gets only what is published after it has
+matched, and discovery took 3.5 s in 2 of 3 runs, when 2110-2388 messages had gone out
+(now: `run --wait-for-subscribers /rollover/odometry --wait-for-subscribers
+/rollover/accel`); (2) the graph held its stream for 5 s for a subscriber that never
+reports progress, then released the backlog at once (fixed); (3) keep last 10 is 10 ms
+of the stream, and this node (about 470 us of CPU per odometry/accel pair: rclpy's
+executor and deserialisation, half a core at 1 kHz) pauses longer than that between
+callbacks on a loaded machine. With (1) and (2) fixed and the graph waiting for it, `10`
+still received 684, 1417, 1577, 2116 and 936 of 2501 in 5 runs (load 1.7-2.9); volatile
+keep last 4000 (`QoSProfile(depth=4000)`, started before the graph, which waits for it)
+all 2501 in 5 of 5 runs (load 2.5-3.2, and in test/test_occupant_probe.py); the data QoS
+below all 2501 (its test) and needs no waiting: it also gets what was published before
+it matched.
 """
 import numpy as np
 import rclpy
@@ -68,7 +71,8 @@ class OccupantProbe(Node):
         self.declare_parameter('head_position_base', [0.0, 0.35, 0.6])
         self.r = np.array(self.get_parameter('head_position_base').value, dtype=float)
         # the data QoS (reliable, transient-local, keep last 4000): the examples' default
-        # `10` loses messages here (see QoS above)
+        # `10` loses messages here (see QoS above); QoSProfile(depth=4000), volatile,
+        # works if the graph waits for this node (run --wait-for-subscribers)
         qos = QoSProfile(depth=4000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.odometry = {}      # stamp -> (M, w)
         self.accel = {}         # stamp -> (a_CG, angular acceleration), world

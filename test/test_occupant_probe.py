@@ -1,6 +1,7 @@
 """examples/occupant_probe.py, a plain downstream node (reliable, transient-local, keep
 last 4000, the graph's own QoS: the examples' default of 10 loses messages here, see its
-docstring and bench/probe_live.py), beside the live graph: rate 1.0, causal filter,
+docstring and bench/probe_live.py; and volatile keep last 4000 with the graph waiting for
+it, wait_for_subscribers), beside the live graph: rate 1.0, causal filter,
 publish_rate_hz 1000, composed (the live output paced, live_pace 1.5, as `run` sets it).
 
 It must receive every message the integrator publishes (its count equals the integrator's

@@ -32,10 +32,13 @@ it takes and sends, and speaks the graph's end-of-stream and flow-control protoc
   message while the writer lives) or is gone. A consumer whose input publisher vanishes
   without an end of stream (after PUBLISHER_GONE_S) ends its stream with a loss report
   instead of waiting for it forever.
-  While a topic has a matched subscriber but no consumer has reported on it yet (a
-  node just started: its progress topic may match after its data topic), everything
-  sent counts as in flight, for at most FIRST_REPORT_S from the first send: a history
-  of DATA_DEPTH (4000) would else overflow before the first report.
+  While a topic has a matched subscriber that may still report but no consumer has
+  reported on it yet (a node just started: its progress topic may match after its data
+  topic), everything sent counts as in flight, for at most FIRST_REPORT_S from the first
+  send: a history of DATA_DEPTH (4000) would else overflow before the first report. A
+  subscriber whose node has no publisher on /rollover/progress NON_REPORTER_S after it
+  was first seen is not one (a plain consumer): it does not hold the stream (it held a
+  live stream for 5 s, then released the backlog at once: docs/consuming.md).
 * `/rollover/initial_orientation` (geometry_msgs/QuaternionStamped, transient-local):
   q_world_base at the first sample (stamp = the first sample's stamp, i.e. the
   integrator's time origin), from the conditioner's bias window.
@@ -56,17 +59,24 @@ from rollover_kinematics.nodes.node_params import Param
 from rollover_kinematics.nodes.qos import latched_qos
 from rollover_kinematics.nodes.ticking import TickWatch, steady_timer
 from rollover_kinematics.nodes.stream_stats import StreamStats, Trace
+from rollover_kinematics.nodes.subscriber_gate import SubscriberGate
 
 EOS_TOPIC = '/rollover/end_of_stream'
 PROGRESS_TOPIC = '/rollover/progress'
 PROGRESS_PERIOD_S = 0.02
 TICK_PERIOD_S = 0.002
 FIRST_REPORT_S = 5.0         # a matched subscriber's first progress report is waited for this long
+NON_REPORTER_S = 0.5         # a subscriber without a progress publisher this long does not report
 SILENT_WARN_S = 5.0          # warn of a consumer that has taken nothing for this long
 CONSUMER_CHECK_S = 0.5       # how often the consumers' subscriptions are looked up
 END_GRACE_S = 5.0            # a consumer that took everything: its end of stream awaited
 PUBLISHER_GONE_S = 1.0       # an input without publishers this long (no end of stream)
 UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'   # what the graph says before a node's name is known
+
+
+def _full_name(info) -> str:
+    """The fully qualified node name of a TopicEndpointInfo."""
+    return info.node_namespace.rstrip('/') + '/' + info.node_name
 
 
 class StreamNode(Node):
@@ -115,6 +125,8 @@ class StreamNode(Node):
         self.consumers: dict[str, dict[str, tuple[int, float]]] = {}  # topic -> node -> (n, t)
         self._sending_since: dict[str, float] = {}   # topic -> when in_flight first saw it sent
         self._matched: dict[str, tuple[float, bool]] = {}   # topic -> (checked at, any sub)
+        self._first_seen: dict[str, float] = {}     # subscriber node -> when first seen
+        self.gate: SubscriberGate | None = None     # wait_for_subscribers (subscriber_gate.py)
         self.reporters: set[str] = set()
         self.gone: dict[str, dict[str, int]] = {}   # topic -> consumer -> taken when it went
         self.consumer_ends: dict[str, int] = {}     # consumer -> level of its end of stream
@@ -400,7 +412,8 @@ class StreamNode(Node):
         """Publish the counts taken so far (at most every PROGRESS_PERIOD_S / 4, and
         unchanged counts at most once a second, unless `force`)."""
         import rclpy
-        if not self.taken or not rclpy.ok(context=self.context):
+        if not self.taken or not rclpy.ok(context=self.context) or \
+                (self.gate is not None and not self.gate.open):
             return
         now = time.monotonic()
         state = dict(self.taken)
@@ -457,9 +470,42 @@ class StreamNode(Node):
             return False
         checked, matched = self._matched.get(topic, (-1.0, False))
         if now - checked > PROGRESS_PERIOD_S:      # a graph query: not on every call
-            matched = self.count_subscribers(topic) > 0
+            matched = self._may_report(topic, now)
             self._matched[topic] = (now, matched)
         return matched
+
+    def _may_report(self, topic: str, now: float) -> bool:
+        """Whether a subscriber of `topic` may still send a first progress report: its
+        node publishes on /rollover/progress, is not known by name yet, or was first seen
+        less than NON_REPORTER_S ago (its progress publisher may be discovered later)."""
+        try:
+            subscribers = self.get_subscriptions_info_by_topic(topic)
+            reporters = {_full_name(i) for i in self.get_publishers_info_by_topic(PROGRESS_TOPIC)}
+        except Exception:  # noqa: BLE001 - the context may be shutting down
+            return False
+        for info in subscribers:
+            name = _full_name(info)
+            first = self._first_seen.setdefault(name, now)
+            if info.node_name == UNKNOWN_NODE or name in reporters or now - first < NON_REPORTER_S:
+                return True
+        return False
+
+    def _note_subscribers(self, now: float) -> None:
+        """When each subscriber node of the topics this node sends was first seen."""
+        for topic in self.sent:
+            try:
+                infos = self.get_subscriptions_info_by_topic(topic)
+            except Exception:  # noqa: BLE001 - the context may be shutting down
+                return
+            for info in infos:
+                if info.node_name != UNKNOWN_NODE:
+                    self._first_seen.setdefault(_full_name(info), now)
+
+    def waiting_for_subscribers(self) -> bool:
+        """True while an output topic of wait_for_subscribers lacks its matched
+        subscriptions (no input is taken, no progress reported); NodeError (exit
+        status 2) after wait_for_subscribers_s (subscriber_gate.py)."""
+        return self.gate is not None and self.gate.closed()
 
     def max_in_flight_of(self, topics: Iterable[str]) -> int:
         """The largest `in_flight` of `topics`."""
@@ -475,6 +521,9 @@ class StreamNode(Node):
         if not force and now - self._consumers_t < CONSUMER_CHECK_S:
             return
         self._consumers_t = now
+        if not any(self.sent.values()) or any(now - t < FIRST_REPORT_S
+                                              for t in self._sending_since.values()):
+            self._note_subscribers(now)     # before the stream and while first reports count
         for topic, nodes in self.consumers.items():
             gone = self.gone.setdefault(topic, {})
             live = [name for name in nodes if name not in gone]
@@ -484,7 +533,7 @@ class StreamNode(Node):
                 infos = self.get_subscriptions_info_by_topic(topic)
             except Exception:  # noqa: BLE001 - the context may be shutting down
                 return
-            names = {(i.node_namespace.rstrip('/') + '/' + i.node_name) for i in infos}
+            names = {_full_name(i) for i in infos}
             unknown = sum(1 for i in infos if i.node_name == UNKNOWN_NODE)
             for name in live:
                 taken, t = nodes[name]

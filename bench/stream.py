@@ -147,6 +147,9 @@ class SchedWatch:
         return out
 
 
+LIVE_EDGE_S = 1.5     # s of stamps: the bias window (0.3 s) and its paced backlog are out
+
+
 def run_live(bag: Path, work: Path, layout: str, seconds: float) -> dict:
     """(a): rate 1.0, causal, 1 kHz live topics; latency from the nodes' traces."""
     from rollover_kinematics.graph.runner import child_env
@@ -175,6 +178,10 @@ def run_live(bag: Path, work: Path, layout: str, seconds: float) -> dict:
     rel = (odom[0] - sent[0].min()) / 1e9
     steady = odom[:, (rel >= 0.4) & (odom[0] < odom[0].max())]
     lat['end_to_end (steady)'] = latency(sent, steady)
+    # Live edge: once the bias window's backlog is out (paced at live_pace x the rate, it
+    # delays the samples of the next 2 x 0.3 s at 1.5), the graph's own latency
+    drained = odom[:, (rel >= LIVE_EDGE_S) & (odom[0] < odom[0].max())]
+    lat[f'end_to_end (from {LIVE_EDGE_S:g} s)'] = latency(sent, drained)
     cond = tr.get('imu_conditioner', {})
     integ = tr.get('kinematics_integrator', {})
     lat['player->conditioner'] = latency(sent, cond.get('received'))

@@ -3,7 +3,7 @@
 Real multi-process graphs (loopback-only Fast DDS profile, private ROS_DOMAIN_ID) on a
 simulated 10 kHz bag played in real time (so that there is a "mid-run" to act in). No
 fixed sleeps: every wait is on a condition with a timeout. Processes killed with SIGKILL
-leave Fast DDS shared-memory segments behind: those are removed (run.remove_dead_shm:
+leave Fast DDS shared-memory segments behind: those are removed (graph/shm.remove_dead_shm:
 only segments nobody holds any more).
 """
 from __future__ import annotations
@@ -20,14 +20,8 @@ import pytest
 
 pytest.importorskip('rclpy')
 
-from rollover_kinematics.graph.runner import (
-    Graph,
-    RunError,
-    child_env,
-    fastdds_shm_names,
-    graph_commands,
-    remove_dead_shm,
-)
+from rollover_kinematics.graph.runner import Graph, RunError, child_env, graph_commands
+from rollover_kinematics.graph.shm import fastdds_shm_names, remove_dead_shm
 from rollover_kinematics.io import cdr
 from rollover_kinematics.io.bag import list_topics, read_topic_raw
 

@@ -25,6 +25,7 @@ from pathlib import Path
 
 from rollover_kinematics.errors import RolloverError, RunError
 from rollover_kinematics.graph.ros_env import loopback_ros_env
+from rollover_kinematics.graph.shm import fastdds_shm_names, remove_dead_shm
 from rollover_kinematics.io import provenance
 from rollover_kinematics.io.fsutil import check_output, publish_dir
 from rollover_kinematics.io.mcap_writer import not_a_bag_dir
@@ -47,7 +48,6 @@ FOXGLOVE_WAIT_S = 30.0     # how long the stream waits for a Foxglove viewer to 
 LAYOUTS = ('separate', 'composed')
 STOP_GRACE_S = 10.0
 SETTLE_S = 3.0          # after a node failed: how long the others may take to end by themselves
-SHM_DIR = Path('/dev/shm')
 SHM_REFRESH_S = 1.0
 END_LINE = re.compile(r'\]: end of stream(: | \()')
 ERROR_LINE = re.compile(r'^(\S+): error: (.*)$')
@@ -343,85 +343,6 @@ def exit_text(code: int) -> str:
     return f'exited with status {code}'
 
 
-def fastdds_shm_names(pid: int) -> set[str]:
-    """Fast DDS shared-memory segments (/dev/shm/fastrtps_*) a process maps or has open."""
-    names: set[str] = set()
-    prefix = f'{SHM_DIR}/'
-    try:
-        with open(f'/proc/{pid}/maps') as maps:
-            for line in maps:
-                where = line.find(prefix + 'fastrtps_')
-                if where >= 0:
-                    names.add(line[where + len(prefix):].split()[0])
-        for fd in os.listdir(f'/proc/{pid}/fd'):
-            try:
-                target = os.readlink(f'/proc/{pid}/fd/{fd}')
-            except OSError:
-                continue
-            if target.startswith(prefix + 'fastrtps_'):
-                names.add(target[len(prefix):].split()[0])
-    except OSError:
-        pass
-    return {n[:-3] if n.endswith('_el') else n for n in names}
-
-
-def _mapped_anywhere(names: set[str]) -> set[str]:
-    """Those of the /dev/shm names some live process maps (from /proc/*/maps)."""
-    found: set[str] = set()
-    for entry in os.listdir('/proc'):
-        if entry.isdigit():
-            try:
-                with open(f'/proc/{entry}/maps') as maps:
-                    text = maps.read()
-            except OSError:
-                continue
-            found |= {n for n in names if f'{SHM_DIR}/{n}\n' in text}
-    return found
-
-
-def remove_dead_shm(names) -> list[str]:
-    """Remove Fast DDS segments (and their _el lock and sem mutex) nobody uses any more.
-
-    A segment with an `_el` file is in use while a process holds its flock (Fast DDS'
-    robust locks): it is removed only if that lock can be taken exclusively. A port
-    segment whose `_el` is gone (its listeners exited while a killed process still
-    counted as a user) is removed if no live process maps it. Returns the files removed.
-    """
-    import fcntl
-    removed = []
-
-    def unlink(base: str) -> None:
-        for name in (base, f'{base}_el', f'sem.{base}_mutex'):
-            try:
-                (SHM_DIR / name).unlink()
-                removed.append(name)
-            except OSError:
-                pass
-
-    orphans = set()
-    for base in sorted(set(names)):
-        if '/' in base or not base.startswith('fastrtps_'):
-            continue
-        try:
-            fd = os.open(SHM_DIR / f'{base}_el', os.O_RDWR)
-        except OSError:
-            if (SHM_DIR / base).exists() and base.startswith('fastrtps_port'):
-                orphans.add(base)
-            continue
-        try:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:
-                continue                 # in use
-            unlink(base)
-        finally:
-            os.close(fd)
-    if orphans:
-        for base in sorted(orphans - _mapped_anywhere(orphans)):
-            unlink(base)
-    return removed
-
-
 def child_env(domain_id: int | None = None) -> dict[str, str]:
     env = loopback_ros_env(domain_id=domain_id)
     path = env.get('PYTHONPATH', '')
@@ -530,13 +451,9 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
 
     source, out = Path(source), Path(out)
     check_options(rate, publish_rate, timeout_s, domain_id, foxglove)
-    check_input(source, imu_topic)
-    check_output(out, (source, params), overwrite, not_a_bag_dir)   # OutputError, exit 2
-    reconstruction, _ = load_params(params)   # checked here, one line naming file and key
-    check_wait_for(wait_for_subscribers, wait_for_subscribers_s, reconstruction.point_names)
+    _check_run(source, out, params, imu_topic, overwrite, layout, wait_for_subscribers,
+               wait_for_subscribers_s)
     env = child_env(domain_id)
-    if layout not in LAYOUTS:
-        raise RunError(f'--layout must be one of {", ".join(LAYOUTS)}', 2)
     staging: Path | None = None
     graph: Graph | None = None
     try:
@@ -579,6 +496,19 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
         raise
     shutil.rmtree(staging, ignore_errors=True)
     return out
+
+
+def _check_run(source: Path, out: Path, params: Path | None, imu_topic: str, overwrite: bool,
+               layout: str, wait_for_subscribers: Sequence[str],
+               wait_for_subscribers_s: float) -> None:
+    """run_graph's checks of its input, output, parameter file and options before anything
+    starts: one line each, exit status 2."""
+    check_input(source, imu_topic)
+    check_output(out, (source, params), overwrite, not_a_bag_dir)   # OutputError, exit 2
+    reconstruction, _ = load_params(params)   # checked here, one line naming file and key
+    check_wait_for(wait_for_subscribers, wait_for_subscribers_s, reconstruction.point_names)
+    if layout not in LAYOUTS:
+        raise RunError(f'--layout must be one of {", ".join(LAYOUTS)}', 2)
 
 
 def _clean_up(staging: Path, out: Path, text: str, bad_input: bool) -> tuple[str, list[str]]:

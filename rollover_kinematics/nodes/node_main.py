@@ -269,11 +269,24 @@ def run_main(prog: str, description: str, specs: Sequence[Param],
         try:
             code = _close(prog, nodes, code, failures)
             rclpy.try_shutdown()
-            executors.clear()           # now that the nodes are destroyed
+            _never_destroy(executors)   # now that the nodes are destroyed
             _quiet_signals(on_signal)   # rclpy's shutdown restores the handlers it replaced
         finally:                        # whatever failed above: the bag goes where run says
             move_orphaned_output()
     return code
+
+
+def _never_destroy(executors: list) -> None:
+    """Keep the executors alive to the end of the process. rclpy's EventsExecutor aborts
+    the process in its destructor when its callback manager still holds a callback
+    ("Destroying callback manager with callbacks remaining", SIGABRT), which now and then
+    happens after a SIGTERM under load even with the nodes destroyed first (1 run in
+    about 20 of a bare recorder stopped by SIGTERM while the test suite ran beside it):
+    a finished run, its bag complete, then exited -6. Its memory goes with the process."""
+    import ctypes
+    for executor in executors:
+        ctypes.pythonapi.Py_IncRef(ctypes.py_object(executor))
+    executors.clear()
 
 
 def _quiet_signals(handler) -> None:

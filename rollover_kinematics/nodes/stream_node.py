@@ -58,25 +58,23 @@ from rollover_kinematics.nodes import node_params
 from rollover_kinematics.nodes.node_params import Param
 from rollover_kinematics.nodes.qos import latched_qos
 from rollover_kinematics.nodes.ticking import TickWatch, steady_timer
-from rollover_kinematics.nodes.stream_stats import StreamStats, Trace
-from rollover_kinematics.nodes.subscriber_gate import SubscriberGate
+from rollover_kinematics.nodes.stream_stats import StreamStats, Trace, decode_valid
+from rollover_kinematics.nodes.subscriber_gate import (
+    UNKNOWN_NODE,
+    SubscriberGate,
+    SubscriberSeen,
+    full_name,
+)
 
 EOS_TOPIC = '/rollover/end_of_stream'
 PROGRESS_TOPIC = '/rollover/progress'
 PROGRESS_PERIOD_S = 0.02
 TICK_PERIOD_S = 0.002
 FIRST_REPORT_S = 5.0         # a matched subscriber's first progress report is waited for this long
-NON_REPORTER_S = 0.5         # a subscriber without a progress publisher this long does not report
 SILENT_WARN_S = 5.0          # warn of a consumer that has taken nothing for this long
 CONSUMER_CHECK_S = 0.5       # how often the consumers' subscriptions are looked up
 END_GRACE_S = 5.0            # a consumer that took everything: its end of stream awaited
 PUBLISHER_GONE_S = 1.0       # an input without publishers this long (no end of stream)
-UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'   # what the graph says before a node's name is known
-
-
-def _full_name(info) -> str:
-    """The fully qualified node name of a TopicEndpointInfo."""
-    return info.node_namespace.rstrip('/') + '/' + info.node_name
 
 
 class StreamNode(Node):
@@ -125,7 +123,7 @@ class StreamNode(Node):
         self.consumers: dict[str, dict[str, tuple[int, float]]] = {}  # topic -> node -> (n, t)
         self._sending_since: dict[str, float] = {}   # topic -> when in_flight first saw it sent
         self._matched: dict[str, tuple[float, bool]] = {}   # topic -> (checked at, any sub)
-        self._first_seen: dict[str, float] = {}     # subscriber node -> when first seen
+        self.seen = SubscriberSeen(PROGRESS_TOPIC)  # subscriber nodes: when first seen
         self.gate: SubscriberGate | None = None     # wait_for_subscribers (subscriber_gate.py)
         self.reporters: set[str] = set()
         self.gone: dict[str, dict[str, int]] = {}   # topic -> consumer -> taken when it went
@@ -470,36 +468,9 @@ class StreamNode(Node):
             return False
         checked, matched = self._matched.get(topic, (-1.0, False))
         if now - checked > PROGRESS_PERIOD_S:      # a graph query: not on every call
-            matched = self._may_report(topic, now)
+            matched = self.seen.may_report(self, topic, now)
             self._matched[topic] = (now, matched)
         return matched
-
-    def _may_report(self, topic: str, now: float) -> bool:
-        """Whether a subscriber of `topic` may still send a first progress report: its
-        node publishes on /rollover/progress, is not known by name yet, or was first seen
-        less than NON_REPORTER_S ago (its progress publisher may be discovered later)."""
-        try:
-            subscribers = self.get_subscriptions_info_by_topic(topic)
-            reporters = {_full_name(i) for i in self.get_publishers_info_by_topic(PROGRESS_TOPIC)}
-        except Exception:  # noqa: BLE001 - the context may be shutting down
-            return False
-        for info in subscribers:
-            name = _full_name(info)
-            first = self._first_seen.setdefault(name, now)
-            if info.node_name == UNKNOWN_NODE or name in reporters or now - first < NON_REPORTER_S:
-                return True
-        return False
-
-    def _note_subscribers(self, now: float) -> None:
-        """When each subscriber node of the topics this node sends was first seen."""
-        for topic in self.sent:
-            try:
-                infos = self.get_subscriptions_info_by_topic(topic)
-            except Exception:  # noqa: BLE001 - the context may be shutting down
-                return
-            for info in infos:
-                if info.node_name != UNKNOWN_NODE:
-                    self._first_seen.setdefault(_full_name(info), now)
 
     def waiting_for_subscribers(self) -> bool:
         """True while an output topic of wait_for_subscribers lacks its matched
@@ -523,7 +494,7 @@ class StreamNode(Node):
         self._consumers_t = now
         if not any(self.sent.values()) or any(now - t < FIRST_REPORT_S
                                               for t in self._sending_since.values()):
-            self._note_subscribers(now)     # before the stream and while first reports count
+            self.seen.note(self, self.sent, now)   # before the stream and while first reports count
         for topic, nodes in self.consumers.items():
             gone = self.gone.setdefault(topic, {})
             live = [name for name in nodes if name not in gone]
@@ -533,7 +504,7 @@ class StreamNode(Node):
                 infos = self.get_subscriptions_info_by_topic(topic)
             except Exception:  # noqa: BLE001 - the context may be shutting down
                 return
-            names = {_full_name(i) for i in infos}
+            names = {full_name(i) for i in infos}
             unknown = sum(1 for i in infos if i.node_name == UNKNOWN_NODE)
             for name in live:
                 taken, t = nodes[name]
@@ -586,22 +557,11 @@ class StreamNode(Node):
         """`decode(msgs)`, or, if some message is not a valid `msgtype`, the decoded valid
         ones (None if none): each bad one is refused (exit status 2) naming its index in
         the stream (messages taken before it + its place in the batch)."""
-        from rollover_kinematics.errors import CdrError
-        try:
-            return decode(msgs)
-        except CdrError:
-            pass
-        good = []
-        for k, data in enumerate(msgs):
-            try:
-                decode([data])
-            except CdrError as error:
-                cause = error.__cause__ or error
-                self.refuse(f'{topic}: message {self.taken.get(topic, 0) + k} is not a valid '
-                            f'{msgtype} ({type(cause).__name__}: {cause}): dropped')
-                continue
-            good.append(data)
-        return decode(good) if good else None
+        decoded, bad = decode_valid(decode, msgs)
+        for k, cause in bad:
+            self.refuse(f'{topic}: message {self.taken.get(topic, 0) + k} is not a valid '
+                        f'{msgtype} ({type(cause).__name__}: {cause}): dropped')
+        return decoded
 
     def problem(self, text: str) -> None:
         """Log an error that makes the stream's result doubtful (kept in `problems`)."""

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -116,3 +118,23 @@ class Trace:
         arrays = {k: np.concatenate(v, axis=1) for k, v in self.data.items()}
         self.path.parent.mkdir(parents=True, exist_ok=True)
         np.savez(self.path, **arrays)
+
+
+def decode_valid(decode: Callable, msgs: list) -> tuple[Any, list[tuple[int, BaseException]]]:
+    """`decode(msgs)` (io/cdr's batch decoders), or, if some message is not valid CDR of
+    the type, `decode` of the valid ones (None if none) and the bad ones: (index in
+    `msgs`, the cause) each."""
+    from rollover_kinematics.errors import CdrError
+    try:
+        return decode(msgs), []
+    except CdrError:
+        pass
+    good, bad = [], []
+    for k, data in enumerate(msgs):
+        try:
+            decode([data])
+        except CdrError as error:
+            bad.append((k, error.__cause__ or error))
+            continue
+        good.append(data)
+    return (decode(good) if good else None), bad

@@ -1,4 +1,5 @@
-"""`SubscriberGate`: a node's stream waits until named output topics have their subscribers.
+"""`SubscriberGate`: a node's stream waits until named output topics have their subscribers;
+`SubscriberSeen`: which subscribers of a node's topics may still report progress.
 
 DDS delivers to a volatile reader (the ros2/examples default `10`: reliable, volatile,
 keep last 10) only what is published after its writer has matched it; discovery between
@@ -20,6 +21,53 @@ from collections.abc import Iterable
 
 from rollover_kinematics.errors import NodeError
 from rollover_kinematics.io.outputs import subscriber_counts
+
+UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'   # what the graph says before a node's name is known
+NON_REPORTER_S = 0.5         # a subscriber without a progress publisher this long does not report
+
+
+def full_name(info) -> str:
+    """The fully qualified node name of a TopicEndpointInfo."""
+    return info.node_namespace.rstrip('/') + '/' + info.node_name
+
+
+class SubscriberSeen:
+    """When each subscriber node of a node's topics was first seen, and whether one may
+    still send a first progress report on `progress_topic` (StreamNode's flow control: a
+    plain consumer, whose node has no progress publisher NON_REPORTER_S after it was
+    first seen, does not hold the stream)."""
+
+    def __init__(self, progress_topic: str) -> None:
+        self.progress_topic = progress_topic
+        self.first_seen: dict[str, float] = {}     # node -> monotonic s
+
+    def may_report(self, node, topic: str, now: float) -> bool:
+        """Whether a subscriber of `topic` may still send a first progress report: its
+        node publishes progress, is not known by name yet, or was first seen less than
+        NON_REPORTER_S ago (its progress publisher may be discovered later)."""
+        try:
+            subscribers = node.get_subscriptions_info_by_topic(topic)
+            reporters = {full_name(i)
+                         for i in node.get_publishers_info_by_topic(self.progress_topic)}
+        except Exception:  # noqa: BLE001 - the context may be shutting down
+            return False
+        for info in subscribers:
+            name = full_name(info)
+            first = self.first_seen.setdefault(name, now)
+            if info.node_name == UNKNOWN_NODE or name in reporters or now - first < NON_REPORTER_S:
+                return True
+        return False
+
+    def note(self, node, topics: Iterable[str], now: float) -> None:
+        """When each subscriber node of `topics` was first seen."""
+        for topic in topics:
+            try:
+                infos = node.get_subscriptions_info_by_topic(topic)
+            except Exception:  # noqa: BLE001 - the context may be shutting down
+                return
+            for info in infos:
+                if info.node_name != UNKNOWN_NODE:
+                    self.first_seen.setdefault(full_name(info), now)
 
 
 class SubscriberGate:

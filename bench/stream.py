@@ -575,7 +575,8 @@ def main() -> int:
     parser.add_argument('--only', choices=('live', 'replay'))
     parser.add_argument('--layouts', default='composed,separate')
     parser.add_argument('--json', type=Path)
-    parser.add_argument('--keep', type=Path, help='keep the work directory here')
+    parser.add_argument('--keep', type=Path, help='keep the work directory (bags, traces) '
+                        'here; else it is removed at the end')
     args = parser.parse_args()
     if args.role:
         return {'player': plain_player, 'pipeline': plain_pipeline,
@@ -583,6 +584,15 @@ def main() -> int:
 
     work = args.keep or Path(tempfile.mkdtemp(prefix='rk_bench_stream_'))
     work.mkdir(parents=True, exist_ok=True)
+    try:
+        return run_cases(args, work)
+    finally:
+        if args.keep is None:           # 0.7 GB of bags and recordings a run
+            shutil.rmtree(work, ignore_errors=True)
+
+
+def run_cases(args: argparse.Namespace, work: Path) -> int:
+    """The cases asked for, in `work`."""
     layouts = args.layouts.split(',')
     results: dict = {}
     print(f'streaming benchmark, {os.cpu_count()} cores, load {graphrun.load_text()}, '

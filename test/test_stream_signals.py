@@ -127,6 +127,7 @@ PATCH_RECONSTRUCT = """
 from rollover_kinematics.io import mcap_writer
 queue = mcap_writer.Rosbag2McapWriter._queue
 def _queue(self, *args, **kwargs):
+    print('scratch:', sorted(os.listdir(os.environ['TMPDIR'])), file=sys.stderr, flush=True)
     os.kill(os.getpid(), signal.SIGTERM)
     time.sleep(5)
     return queue(self, *args, **kwargs)
@@ -157,16 +158,21 @@ def test_sigterm_during_a_batch_command_leaves_no_partial_output(sim, tmp_path, 
         assert done.returncode == 0, done.stderr
         out = tmp_path / 'series.csv'
         args, patch = ['export', str(recon), '--format', 'csv', '-o', str(out)], PATCH_EXPORT
+    scratch = tmp_path / 'scratch'          # reconstruct's scratch files (TMPDIR)
+    scratch.mkdir()
     before = set(tmp_path.iterdir())
     proc = subprocess.run([sys.executable, '-c', SIGTERM_INSIDE.format(patch=patch), *args],
-                          cwd=REPO, env=_env(), capture_output=True, text=True,
-                          timeout=TIMEOUT_S)
+                          cwd=REPO, env=_env() | {'TMPDIR': str(scratch)},
+                          capture_output=True, text=True, timeout=TIMEOUT_S)
     assert proc.returncode == 128 + signal.SIGTERM, proc.stderr[-3000:]
     assert proc.stderr.strip().splitlines()[-1] == \
         f'rollover-kinematics {command}: interrupted by SIGTERM', proc.stderr[-3000:]
     assert 'Traceback' not in proc.stderr
     assert not out.exists()
     assert set(tmp_path.iterdir()) == before, sorted(set(tmp_path.iterdir()) - before)
+    if command == 'reconstruct':            # its scratch directory was there, and is gone
+        assert "scratch: ['rollover-kinematics-" in proc.stderr, proc.stderr[-3000:]
+        assert list(scratch.iterdir()) == []
 
 
 def test_ctrl_c_while_parsing_is_one_line(tmp_path):

@@ -183,26 +183,3 @@ def test_small_windows_and_large_batches_stream_without_loss(tmp_path):
     b = cdr.decode_odometry(read_topic_raw(out, '/rollover/odometry')[1])
     np.testing.assert_array_equal(a.stamps_ns, np.sort(b.stamps_ns))
     assert np.abs(a.position - b.position[np.argsort(b.stamps_ns)]).max() < 1e-6
-
-
-def test_a_late_tick_does_not_release_what_it_owes_in_one_burst():
-    """live_pace: a tick 20 ms late (a busy executor) sends at most PACE_STEP_NS x pace of
-    stamps (9 rows of a 1 kHz stream at pace 1.5), the rest on the following ticks; the
-    live edge keeps its pace over the whole stall (nothing is lost or reordered)."""
-    from rollover_kinematics.nodes.publishing import PACE_STEP_NS
-    now = [0]
-    box = Outbox([lambda row: None], pace=1.5, clock=lambda: now[0])
-    ms = 1_000_000
-    box.put([np.zeros((300, 4), np.uint8)], np.arange(300) * ms)
-    sent = box.send(10_000).tolist()
-    now[0] += 20 * ms                                   # a late tick
-    late = box.send(10_000)
-    assert len(late) == int(PACE_STEP_NS * 1.5 / ms) == 9, late
-    bursts = []
-    while box:
-        now[0] += 2 * ms
-        out = box.send(10_000)
-        bursts.append(len(out))
-        sent += out.tolist()
-    assert max(bursts) <= 3
-    assert sorted(sent + late.tolist()) == (np.arange(300) * ms).tolist()

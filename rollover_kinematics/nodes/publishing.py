@@ -66,8 +66,6 @@ def publish_rows(fn: Callable[[bytes], None], rows: np.ndarray,
 
 
 PACE_CREDIT_NS = 4_000_000   # a paced Outbox resuming after idle: two ticks' worth
-PACE_STEP_NS = 6_000_000     # a paced Outbox's wall time counted per send at most: a late
-                             # tick (a busy executor) releases 9 ms of stamps, not all it owes
 
 
 class Outbox:
@@ -87,10 +85,7 @@ class Outbox:
     come all at once when it closes; what piled up in a stall) then reaches consumers
     spread over time at a multiple of the stream's own pace instead of in one burst that
     overflows a shallow keep-last reader; the live edge, which comes at the stream's pace,
-    goes out as it comes. A late tick (the executor busy for 10 ms, say) counts at most
-    PACE_STEP_NS of wall time, so what it owes goes out over the next ticks, not in one
-    burst: at 1 kHz and pace 1.5 at most 9 rows per topic per send, which a reader with the
-    examples' default depth of 10 can hold.
+    goes out as it comes.
     """
 
     def __init__(self, fns: Sequence[Callable[[bytes], None]], pace: float = 0.0,
@@ -150,11 +145,9 @@ class Outbox:
         head = float(self.queue[0][1][self.pos])
         if self.edge is None or (self.caught_up and head < self.edge):
             self.edge = head    # the first row, or a new stream whose stamps start lower
-        else:    # after an idle spell at most PACE_CREDIT_NS of wall time counts, after a
-            # late tick at most PACE_STEP_NS (the rest goes on the next ticks)
+        else:    # after an idle spell at most PACE_CREDIT_NS of wall time counts
             elapsed = now - self.t_edge
-            self.edge += min(elapsed, PACE_CREDIT_NS if self.caught_up else PACE_STEP_NS) \
-                * self.pace
+            self.edge += (min(elapsed, PACE_CREDIT_NS) if self.caught_up else elapsed) * self.pace
         self.t_edge = now
         self.caught_up = False
         self.edge = max(self.edge, head)     # the next row is always due (a gap in stamps)

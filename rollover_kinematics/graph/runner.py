@@ -48,7 +48,8 @@ FOXGLOVE_WAIT_S = 30.0     # how long the stream waits for a Foxglove viewer to 
 LAYOUTS = ('separate', 'composed')
 STOP_GRACE_S = 10.0
 SETTLE_S = 3.0          # after a node failed: how long the others may take to end by themselves
-SHM_REFRESH_S = 1.0
+SHM_REFRESH_S = 0.25        # how often the nodes' Fast DDS segments are noted (a killed node's
+                            # segments made since the last look stay behind)
 END_LINE = re.compile(r'\]: end of stream(: | \()')
 ERROR_LINE = re.compile(r'^(\S+): error: (.*)$')
 #: Environment variables the nodes read (nodes/node_main.py): the pid of `run`, and for

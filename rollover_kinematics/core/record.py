@@ -49,7 +49,7 @@ from rollover_kinematics.core.pipeline import (
 from rollover_kinematics.core.plausibility import ALLOW, Finding, check_channels, judge
 from rollover_kinematics.core.points import PointKinematics
 from rollover_kinematics.core.quality import QualityReport, repair_store
-from rollover_kinematics.core.rest import EndWindow, detect_end_window, given_end_window
+from rollover_kinematics.core.rest import EndWindow, Rows, detect_end_window, given_end_window
 from rollover_kinematics.core.store import Channels, ColumnStore, RowSlices
 from rollover_kinematics.errors import ParamError
 
@@ -173,7 +173,7 @@ def prepare_store(stamps_ns: np.ndarray, store: ColumnStore, params: Reconstruct
                     alignment)
 
 
-def _offsets(stamps_ns: np.ndarray, raw: tuple[RowSlices, RowSlices],
+def _offsets(stamps_ns: np.ndarray, raw: tuple[Rows, Rows],
              params: ReconstructionParams, rate_hz: float) -> Offsets:
     """The offsets of the rows up to just past the bias window (all `estimate_offsets`
     reads: the window and the samples before it), between the filters' rate checks and
@@ -208,7 +208,7 @@ def _causal(stamps_ns: np.ndarray, store: ColumnStore, params: ReconstructionPar
     return StoredSamples(np.concatenate(stamps), out), conditioner.offsets
 
 
-def end_window(stamps_ns: np.ndarray, raw: tuple[RowSlices, RowSlices], offsets: Offsets,
+def end_window(stamps_ns: np.ndarray, raw: tuple[Rows, Rows], offsets: Offsets,
                params: ReconstructionParams) -> tuple[EndWindow | None, np.ndarray | None]:
     """The at-rest end window of the raw samples (rates, specific force: rows read from
     `raw` as needed; `end_window_s`, or detected: required with `end_condition: rest`) and
@@ -231,9 +231,7 @@ def condition(samples: ImuSamples, params: ReconstructionParams,
               rate_hz: float | None = None) -> tuple[ImuSamples, Offsets]:
     """Offset correction and phaseless CFC filtering of whole records in memory."""
     rate = nominal_rate_hz(samples.stamps_ns) if rate_hz is None else rate_hz
-    store = ColumnStore.of(np.hstack([samples.gyro, samples.accel]))
-    raw = RowSlices(store, GYRO), RowSlices(store, ACCEL)
-    offsets = _offsets(samples.stamps_ns, raw, params, rate)
+    offsets = _offsets(samples.stamps_ns, (samples.gyro, samples.accel), params, rate)
     gyro = cfc_filter(samples.gyro - offsets.gyro_bias, params.gyro_cfc, rate)
     accel = cfc_filter(samples.accel - offsets.accel_bias, params.accel_cfc, rate)
     return ImuSamples(samples.stamps_ns, gyro, accel), offsets

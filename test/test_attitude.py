@@ -90,3 +90,40 @@ def test_streaming_equals_offline(integrator):
 def test_unknown_integrator_is_an_error():
     with pytest.raises(RolloverError, match="integrator must be one of rk4, exp"):
         attitude.integrate_orientation(np.array([1.0, 0, 0, 0]), T[:3], np.zeros((3, 3)), 'euler')
+
+
+@pytest.mark.parametrize('count', [1, 2, 7, 32, 33, 100, attitude.SEQUENTIAL_STEPS,
+                                   attitude.SEQUENTIAL_STEPS + 1, 1000, 5000])
+def test_prefix_products_equal_the_products_one_by_one(count):
+    """Both ways of forming the running products (one after another up to
+    SEQUENTIAL_STEPS steps, the blocked scan above) against quat.multiply in a loop (and
+    against scipy's composition of the same rotations); one after another, bit for bit."""
+    rng = np.random.default_rng(count)
+    steps = np.hstack([np.ones((count, 1)), 0.02 * rng.normal(size=(count, 3))])
+    expected = np.empty_like(steps)
+    expected[0] = steps[0]
+    for k in range(1, count):
+        expected[k] = quat.multiply(expected[k - 1], steps[k])
+    got = attitude.prefix_products(steps)
+    if count <= attitude.SEQUENTIAL_STEPS:
+        np.testing.assert_array_equal(got, expected)
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
+    unit = expected / np.linalg.norm(expected, axis=1, keepdims=True)
+    composed = Rotation.from_quat(steps[:, [1, 2, 3, 0]])
+    running = [composed[0]]
+    for k in range(1, min(count, 50)):
+        running.append(running[-1] * composed[k])
+    angle = (Rotation.concatenate(running).inv()
+             * Rotation.from_quat(unit[:len(running), [1, 2, 3, 0]])).magnitude()
+    assert angle.max() < 1e-12
+
+
+def test_blocked_scan_equals_the_products_one_by_one(monkeypatch):
+    """The blocked scan (forced for every count) against the one-by-one products."""
+    monkeypatch.setattr(attitude, 'SEQUENTIAL_STEPS', 0)
+    rng = np.random.default_rng(3)
+    for count in (33, 64, 65, 1000, 1025, 4097):
+        steps = np.hstack([np.ones((count, 1)), 0.02 * rng.normal(size=(count, 3))])
+        one_by_one = attitude._sequential_products(steps.T.copy()).T
+        np.testing.assert_allclose(attitude.prefix_products(steps), one_by_one, rtol=0,
+                                   atol=1e-12)

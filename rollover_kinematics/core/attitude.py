@@ -114,6 +114,11 @@ def _steps(omega: np.ndarray, dt_s: np.ndarray, integrator: str) -> np.ndarray:
 
 
 SCAN_BLOCK = 32   # steps per block of the prefix product
+# Up to this many steps the running products are formed one after another in Python
+# floats (0.44 us a product) rather than by the blocked scan (about 375 us whatever the
+# count below a thousand: 32 numpy products and the recursion); measured crossover
+# about 900 steps. A live tick's 10-200 samples take 5-90 us instead of 375.
+SEQUENTIAL_STEPS = 512
 
 
 def prefix_products(steps: np.ndarray) -> np.ndarray:
@@ -130,11 +135,8 @@ def _prefix_products(steps: np.ndarray) -> np.ndarray:
     product of the blocks before it. About SCAN_BLOCK x log_SCAN_BLOCK(M) numpy calls.
     """
     count = steps.shape[1]
-    if count <= SCAN_BLOCK:
-        running = np.array(steps, dtype=float)
-        for k in range(1, count):
-            running[:, k] = quat.multiply_components(running[:, k - 1], running[:, k])
-        return running
+    if count <= max(SEQUENTIAL_STEPS, SCAN_BLOCK):
+        return _sequential_products(steps)
     n_blocks = -(-count // SCAN_BLOCK)
     padded = np.zeros((4, n_blocks * SCAN_BLOCK))
     padded[0] = 1.0
@@ -148,6 +150,21 @@ def _prefix_products(steps: np.ndarray) -> np.ndarray:
     before[:, 1:] = _prefix_products(running[:, -1, :-1])
     combined = quat.multiply_components(before[:, None, :], running)   # (4, block, n_blocks)
     return combined.transpose(0, 2, 1).reshape(4, -1)[:, :count]
+
+
+def _sequential_products(steps: np.ndarray) -> np.ndarray:
+    """Running products of a few steps (4, M), one after another in Python floats: the
+    same operations, in the same order, as `quat.multiply_components` on each pair (so
+    the same IEEE results), without a numpy call per product (a live tick's 10-20 steps)."""
+    w, x, y, z = (list(row) for row in np.asarray(steps, dtype=float).tolist())
+    for k in range(1, len(w)):
+        p0, p1, p2, p3 = w[k - 1], x[k - 1], y[k - 1], z[k - 1]
+        q0, q1, q2, q3 = w[k], x[k], y[k], z[k]
+        w[k] = p0 * q0 - p1 * q1 - p2 * q2 - p3 * q3
+        x[k] = p0 * q1 + p1 * q0 + p2 * q3 - p3 * q2
+        y[k] = p0 * q2 - p1 * q3 + p2 * q0 + p3 * q1
+        z[k] = p0 * q3 + p1 * q2 - p2 * q1 + p3 * q0
+    return np.array([w, x, y, z], dtype=float).reshape(4, -1)
 
 
 def apply_steps(q_start: np.ndarray, steps: np.ndarray) -> np.ndarray:

@@ -33,10 +33,13 @@ def multiply_components(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """
     p0, p1, p2, p3 = p
     q0, q1, q2, q3 = q
-    return np.stack([p0 * q0 - p1 * q1 - p2 * q2 - p3 * q3,
-                     p0 * q1 + p1 * q0 + p2 * q3 - p3 * q2,
-                     p0 * q2 - p1 * q3 + p2 * q0 + p3 * q1,
-                     p0 * q3 + p1 * q2 - p2 * q1 + p3 * q0])
+    w = p0 * q0 - p1 * q1 - p2 * q2 - p3 * q3
+    out = np.empty((4,) + np.shape(w))
+    out[0] = w
+    out[1] = p0 * q1 + p1 * q0 + p2 * q3 - p3 * q2
+    out[2] = p0 * q2 - p1 * q3 + p2 * q0 + p3 * q1
+    out[3] = p0 * q3 + p1 * q2 - p2 * q1 + p3 * q0
+    return out
 
 
 def conjugate(q: np.ndarray) -> np.ndarray:

@@ -271,7 +271,7 @@ def _as_rows(messages: Sequence[bytes | memoryview] | CdrBlock) -> tuple[np.ndar
     if count == 0:
         return None, 0
     size = len(messages[0])
-    if any(len(x) != size for x in messages):
+    if len(set(map(len, messages))) != 1:      # (a C loop: 10 kHz of messages live)
         return None, count
     rows = np.frombuffer(b''.join(messages), dtype=np.uint8).reshape(count, size)
     return rows, count
@@ -481,7 +481,12 @@ def _encoder(mtype: MessageType, suffix: str) -> Callable[..., CdrBlock]:
         + [Parameter(p.name, Parameter.KEYWORD_ONLY, default=None) for p in mtype.fields]
     )
 
+    positional = 1 + len(mtype.strings)
+    names = frozenset(p.name for p in mtype.fields)
+
     def encode(*args: Any, **kwargs: Any) -> CdrBlock:
+        if len(args) == positional and names.issuperset(kwargs):   # the usual call
+            return mtype.encode(args[0], list(args[1:]), kwargs)
         given = signature.bind(*args, **kwargs).arguments   # TypeError as for a def
         return mtype.encode(given['stamps_ns'], [given[p.name] for p in mtype.strings], given)
 

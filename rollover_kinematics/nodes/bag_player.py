@@ -16,8 +16,9 @@ import time
 import numpy as np
 
 from rollover_kinematics.errors import NodeError
-from rollover_kinematics.io.bag_source import BagSource, Block, restamp
+from rollover_kinematics.io.bag_source import BagSource, Block
 from rollover_kinematics.io.outputs import IMU_RAW_TOPIC
+from rollover_kinematics.io.playback import Playback
 from rollover_kinematics.nodes.node_main import run_main
 from rollover_kinematics.nodes.node_params import Param
 from rollover_kinematics.nodes.publishing import raw_publish_fn
@@ -77,26 +78,16 @@ class BagPlayer(StreamNode):
         self.require_subscribers = bool(v['require_subscribers'])
         self.wait_for_nodes = [n.lstrip('/') for n in v['wait_for_nodes']]
         self.loop = bool(v['loop'])
-        self.loops = int(self.number('loops', 0)) if self.loop else 1
-        self.offset_ns = int(round(self.number('start_offset_s', 0.0) * 1e9))
+        loops = int(self.number('loops', 0)) if self.loop else 1
+        offset_ns = int(round(self.number('start_offset_s', 0.0) * 1e9))
 
         self.source = BagSource(bag, topics)
         if sum(self.source.counts) == 0:
             raise NodeError(f'{bag}: no messages on {", ".join(topics)}')
-        self.start_ns: int | None = None   # stamp of the bag's first sample
-        self.t_first: int | None = None    # stamp of the first sample played
-        self.last_stamp: int | None = None  # latest stamp played (this pass, unshifted)
-        self.step_ns = 0
-        self.shift = 0                      # added to the stamps of this pass
-        self.passes = 0
-        self._blocks = self.source.blocks()
-        self.block: Block | None = None
-        self.rel: np.ndarray | None = None  # block stamps - t_first + shift
-        self.pos = 0
-        self.block = self._next_block()
-        if self.block is None:
+        self.playback = Playback(self.source, offset_ns, self.loop, loops)
+        if self.playback.block is None:
             raise NodeError(f'{bag}: no samples after start_offset_s '
-                            f'({self.offset_ns / 1e9:g} s)')
+                            f'({offset_ns / 1e9:g} s)')
 
         self.pubs = [self.create_publisher(Imu, t, data_qos()) for t in topics]
         self.topic_names = [p.topic_name for p in self.pubs]
@@ -117,54 +108,10 @@ class BagPlayer(StreamNode):
         counts = ', '.join(f'{n} on {t}' for n, t in zip(self.source.counts, self.topic_names))
         self.get_logger().info(
             f'{bag}: {counts}, {self.source.span_ns / 1e9:.3f} s, rate {self.rate:g}'
-            + (f', from +{self.offset_ns / 1e9:g} s' if self.offset_ns else '')
-            + (f', loop ({self.loops or "forever"} passes)' if self.loop else '')
+            + (f', from +{offset_ns / 1e9:g} s' if offset_ns else '')
+            + (f', loop ({loops or "forever"} passes)' if self.loop else '')
             + '; waiting for subscribers')
         self.start_timer(TICK_PERIOD_S, self._tick)
-
-    # ------------------------------------------------------------------ reading
-    def _next_block(self) -> Block | None:
-        """The next block of this pass (offset applied, stamps shifted), None at its end."""
-        for block in self._blocks:
-            if self.start_ns is None:
-                self.start_ns = int(block.stamps[0])
-            if self.offset_ns:
-                threshold = self.start_ns + self.offset_ns
-                keep = block.stamps >= threshold
-                if not keep.any():
-                    continue
-                if not keep.all():
-                    idx = np.flatnonzero(keep)
-                    block = Block([block.payloads[i] for i in idx.tolist()],
-                                  block.stamps[keep], block.which[keep])
-            if self.t_first is None:
-                self.t_first = int(block.stamps[0])     # the first sample >= start + offset
-            if self.step_ns == 0:
-                for k in np.unique(block.which).tolist():
-                    steps = np.diff(block.stamps[block.which == k])
-                    steps = steps[steps > 0]
-                    if steps.size:
-                        self.step_ns = max(self.step_ns, int(np.median(steps)))
-            top = int(block.stamps.max())
-            self.last_stamp = top if self.last_stamp is None else max(self.last_stamp, top)
-            if self.shift:
-                stamps = block.stamps + self.shift
-                block = Block(restamp(block.payloads, stamps), stamps, block.which)
-            self.rel = block.stamps - self.t_first
-            return block
-        return None
-
-    def _new_pass(self) -> bool:
-        """Start the next loop pass; False when the last pass has been played."""
-        if not self.loop or (self.loops and self.passes + 1 >= self.loops):
-            return False
-        span = self.last_stamp - self.t_first
-        self.passes += 1
-        self.shift = self.passes * (span + max(self.step_ns, 1))
-        self.last_stamp = None
-        self._blocks = self.source.blocks()
-        self.block, self.pos = self._next_block(), 0
-        return self.block is not None
 
     # ------------------------------------------------------------------ waiting
     def _ready(self) -> tuple[bool, str]:
@@ -219,26 +166,15 @@ class BagPlayer(StreamNode):
             self.waited_for_flow += 1
             budget = max(0, room)
         due = (time.monotonic() - self.t_play) * 1e9 * self.rate if self.rate > 0 else None
-        while budget > 0:
-            block = self.block
-            if block is None or self.pos >= len(block.payloads):
-                self.block, self.pos = self._next_block(), 0
-                if self.block is None and not self._new_pass():
-                    self._end()
-                    return
-                continue
-            stop = len(block.payloads)
-            if due is not None:
-                stop = min(stop, int(np.searchsorted(self.rel, due, side='right')))
-            stop = min(stop, self.pos + budget)
-            if stop <= self.pos:
-                break
-            self._publish(block, self.pos, stop)
-            budget -= stop - self.pos
-            self.pos = stop
-        if due is not None and self.block is not None and self.pos < len(self.block.payloads):
-            behind = (time.monotonic() - self.t_play) * 1e9 * self.rate - self.rel[self.pos]
-            self.behind_ns_max = max(self.behind_ns_max, int(behind / self.rate))
+        for block, start, stop in self.playback.slices(budget, due):
+            self._publish(block, start, stop)
+        if self.playback.ended:
+            self._end()
+            return
+        if due is not None:
+            behind = self.playback.behind_ns(due)
+            if behind is not None:
+                self.behind_ns_max = max(self.behind_ns_max, int(behind / self.rate))
 
     def _end(self) -> None:
         self.state = 'draining'
@@ -291,9 +227,10 @@ class BagPlayer(StreamNode):
         rate = self.stats.count / seconds if seconds > 0 else 0.0
         extra = f', behind real time by up to {self.behind_ns_max / 1e6:.1f} ms' \
             if self.rate > 0 else ''
+        passes = self.playback.passes + 1 if self.t_play else 0
         self.say(
             f'summary: {self.state}; {self.stats.text()} in {seconds:.3f} s '
-            f'({rate:.0f} samples/s){extra}, {self.passes + 1 if self.t_play else 0} passes, '
+            f'({rate:.0f} samples/s){extra}, {passes} passes, '
             f'waited for flow control {self.waited_for_flow} times, cpu {self.cpu_s():.2f} s')
         super().close()     # run_main prints the reason (`self.error`) last
 

@@ -38,7 +38,7 @@ def sim_bag(tmp_path_factory):
 
 @pytest.mark.ros
 @pytest.mark.slow
-@pytest.mark.parametrize('layout', ['separate', 'composed'])
+@pytest.mark.parametrize('layout', ['separate', 'composed', 'single'])
 def test_run_causal_equals_reconstruct_causal(sim_bag, layout):
     base, ref = sim_bag
     out = base / f'out_{layout}'

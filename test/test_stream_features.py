@@ -67,7 +67,7 @@ def assert_same_odometry(streamed, batch):
     assert angle.max() < 1e-6
 
 
-@pytest.mark.parametrize('layout', ['composed', 'separate'])
+@pytest.mark.parametrize('layout', ['composed', 'separate', 'single'])
 def test_gap_and_nan_are_bridged_as_offline(tmp_path, damaged_bag, layout):
     params = tmp_path / 'params.yaml'
     params.write_text(PARAMS)

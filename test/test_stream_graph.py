@@ -72,7 +72,7 @@ def _check_equal(out: Path, ref: Path) -> None:
         assert topics[topic][1] == len(a.stamps_ns), topic
 
 
-@pytest.mark.parametrize('layout', ['separate', 'composed'])
+@pytest.mark.parametrize('layout', ['separate', 'composed', 'single'])
 def test_run_equals_reconstruct(bags, layout):
     base, sim, ref = bags
     out = base / f'out_{layout}'

@@ -45,7 +45,7 @@ def sim(sim_bag):
     return sim_bag                   # conftest: 1 s at 10 kHz
 
 
-@pytest.mark.parametrize('layout', ['composed', 'separate'])
+@pytest.mark.parametrize('layout', ['composed', 'separate', 'single'])
 def test_run_records_what_ros2_bag_record_would(sim, tmp_path, layout):
     out = run_graph(sim, tmp_path / 'out', PARAMS, layout=layout, echo=False,
                     timeout_s=TIMEOUT_S)

@@ -89,7 +89,7 @@ def _nothing_left(out: Path) -> None:
 
 @pytest.mark.ros
 @pytest.mark.slow
-@pytest.mark.parametrize('layout', ['composed', 'separate'])
+@pytest.mark.parametrize('layout', ['composed', 'separate', 'single'])
 @pytest.mark.parametrize('kind, reason', [
     ('motion', 'bias_window_s [0.0, 0.3] contains motion'),        # OffsetError
     ('one', '1 samples: at least 2 are needed'),                   # was ZeroDivisionError
@@ -104,7 +104,7 @@ def test_run_refuses_bad_input_in_one_line_with_exit_2(bad, tmp_path, layout, ki
                 '--rate', '0')
     assert proc.returncode == 2, proc.stderr[-4000:]
     assert 'Traceback' not in proc.stderr, proc.stderr[-4000:]
-    node = 'imu_pipeline' if layout == 'composed' else 'imu_conditioner'
+    node = 'imu_conditioner' if layout == 'separate' else 'imu_pipeline'
     last = proc.stderr.strip().splitlines()[-1]
     assert last.startswith(f'rollover-kinematics run: error: node {node} exited with status '
                            '2: /imu/data_raw: '), last

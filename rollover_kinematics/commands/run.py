@@ -28,7 +28,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                      help='publish every k-th result at about HZ (default 0: every sample)')
     parser.add_argument('--layout', choices=LAYOUTS, default='composed',
                      help='separate: one process per node; composed (default): conditioner '
-                          '+ integrator in one process')
+                          '+ integrator in one process; single: that process also plays '
+                          'the bag (no player process; the input is not on DDS)')
     parser.add_argument('--foxglove', metavar='[HOST:]PORT',
                         help='also serve the outputs live to Foxglove (foxglove_bridge, '
                              'Foxglove WebSocket protocol) on HOST:PORT (host 127.0.0.1 '

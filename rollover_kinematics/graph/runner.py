@@ -3,7 +3,9 @@
 Starts bag_player, imu_conditioner, kinematics_integrator and bag_recorder, each its own
 process (`--layout separate`); or bag_player and imu_pipeline (`--layout composed`, the
 default): conditioner + integrator in one process, which records its outputs itself
-(`record:=`, no recorder process, no DDS for the recorded samples). On a private
+(`record:=`, no recorder process, no DDS for the recorded samples); or imu_pipeline alone
+(`--layout single`), which also plays the bag itself (`bag:=`: no player process, no DDS
+for the input; the output topics are published as in composed). On a private
 ROS_DOMAIN_ID with the loopback-only Fast DDS profile (ros_env.loopback_ros_env), it
 waits until the stream has ended and every node has exited, and exits 0. If a node dies,
 the others are stopped (SIGINT, then SIGTERM, then SIGKILL) and run exits 1 naming the
@@ -45,7 +47,7 @@ LIVE_PACE = 1.5           # live_pace = this x --rate (nodes/publishing.Outbox)
 PLAYER_WAIT_S = 60.0       # the player's wait for its subscribers and wait_for_nodes
 WAIT_FOR_SUBSCRIBERS_S = 60.0   # --wait-for-subscribers: how long the pipeline waits
 FOXGLOVE_WAIT_S = 30.0     # how long the stream waits for a Foxglove viewer to subscribe
-LAYOUTS = ('separate', 'composed')
+LAYOUTS = ('separate', 'composed', 'single')
 STOP_GRACE_S = 10.0
 SETTLE_S = 3.0          # after a node failed: how long the others may take to end by themselves
 SHM_REFRESH_S = 0.25        # how often the nodes' Fast DDS segments are noted (a killed node's
@@ -118,8 +120,7 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
     else:
         # Composed: /rollover/imu_filtered has no integrator behind it, thin it like the
         # integrator's outputs; every sample is recorded in the process (record:=).
-        commands['imu_pipeline'] = cmd('imu_pipeline', *conditioner, *integrator,
-                                       _p('record', str(out)), *recording)
+        pipeline = [*conditioner, *integrator, _p('record', str(out)), *recording]
         wait_for = ['imu_conditioner']
     if foxglove:
         commands['foxglove_bridge'] = cmd('foxglove_bridge',
@@ -127,6 +128,14 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
                                           _p('publish_rate_hz', float(publish_rate)),
                                           _p('wait_for_client_s', FOXGLOVE_WAIT_S))
         wait_for.append('foxglove_bridge')
+    if layout == 'single':      # the pipeline plays the bag itself (nodes/bag_feed.py)
+        commands['imu_pipeline'] = cmd('imu_pipeline', *pipeline, _p('bag', str(source)),
+                                       _p('play_rate', float(rate)),
+                                       _p('wait_for_nodes', wait_for[1:]),
+                                       _p('wait_for_nodes_s', player_wait_s))
+        return commands
+    if layout == 'composed':
+        commands['imu_pipeline'] = cmd('imu_pipeline', *pipeline)
     commands['bag_player'] = cmd('bag_player', _p('bag', str(source)), _p('rate', float(rate)),
                                  _p('topics', [imu_topic]), _p('wait_for_nodes', wait_for),
                                  _p('wait_for_subscribers_s', player_wait_s))

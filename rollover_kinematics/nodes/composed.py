@@ -16,6 +16,11 @@ downstream node. `log_time`: 'header', 'receive' or 'auto' (io/recording.py). A 
 complete at the end of each stream (OUT, then OUT-0002, ... when exit_at_end is false)
 and on SIGINT/SIGTERM; a write error (a full disk) stops the process with exit status 1.
 
+`bag:=BAG` plays BAG's imu_topic in this process (nodes/bag_feed.py, paced by
+`play_rate` as bag_player paces by `rate`, after the nodes of `wait_for_nodes` have
+reported progress) instead of subscribing to it: no player process and no DDS for the
+input (`run --layout single`); the topic is then not on the wire.
+
 The recording is paced (io/recording.py): the nodes' ticks only gather what they record,
 and a timer of its own (every TICK_PERIOD_S) hands the writer a piece or two of about
 chunk_size bytes, so that no tick waits for the writer's whole backlog (a live stream's
@@ -25,13 +30,16 @@ from __future__ import annotations
 
 import gc
 import sys
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
-from rollover_kinematics.errors import BagWriteError
+from rollover_kinematics.errors import BagWriteError, NodeError
 from rollover_kinematics.io import cdr, outputs
 from rollover_kinematics.io.recording import CHUNK_SIZE, LOG_TIME_MODES, Recording
+from rollover_kinematics.nodes.bag_feed import BagFeed
 from rollover_kinematics.nodes.imu_conditioner import PARAMS as CONDITIONER_PARAMS
 from rollover_kinematics.nodes.imu_conditioner import ImuConditioner
 from rollover_kinematics.nodes.kinematics_integrator import PARAMS as INTEGRATOR_PARAMS
@@ -54,6 +62,46 @@ RECORD_PARAMS = [
     Param('chunk_size', CHUNK_SIZE, 'record:= MCAP chunk size, bytes (a killed process '
                                     'loses at most the chunk being filled)'),
 ]
+
+
+PLAY_PARAMS = [
+    Param('bag', '', 'play this bag in this process (its imu_topic) instead of subscribing '
+                     "to imu_topic: no bag_player, no DDS for the input ('' = subscribe)"),
+    Param('play_rate', 1.0, 'bag:= playback rate: 1.0 = real time, 0 = as fast as the '
+                            'pipeline takes them'),
+    Param('wait_for_nodes', [], 'bag:= nodes that must have reported progress before '
+                                'playing starts', 'string_array'),
+    Param('wait_for_nodes_s', 60.0, 'bag:= wait at most this long for wait_for_nodes, s; '
+                                    'then exit 1 naming them'),
+]
+
+
+def bag_feed(integrator: KinematicsIntegratorNode,
+             nodes: list) -> Callable[[str], BagFeed] | None:
+    """bag:= the conditioner's input (nodes/bag_feed.py), which starts once the nodes of
+    wait_for_nodes have reported progress to either node of `nodes` (filled in later)."""
+    v = integrator.values
+    if not v['bag']:
+        return None
+    names = [n.lstrip('/') for n in v['wait_for_nodes']]
+    wait_s = integrator.number('wait_for_nodes_s', 0.0)
+    rate = integrator.number('play_rate', 0.0)
+    t_wait = time.monotonic()
+
+    def ready() -> bool:
+        heard = {r.lstrip('/') for node in nodes for r in node.reporters}
+        missing = [n for n in names if n not in heard]
+        if not missing:
+            nodes[0].get_logger().info(f'playing {v["bag"]} at rate {rate:g}')
+            return True
+        if time.monotonic() - t_wait < wait_s:
+            return False
+        error = NodeError(f'not played: after waiting {wait_s:g} s (wait_for_nodes_s) no '
+                          f'progress report yet from {", ".join(missing)} (are they running, '
+                          'on the same ROS_DOMAIN_ID and RMW_IMPLEMENTATION?)')
+        error.exit_status = 1
+        raise error
+    return lambda topic: BagFeed(v['bag'], topic, rate, ready=ready)
 
 
 class PipelineRecording:
@@ -141,9 +189,11 @@ def pipeline_recording(integrator: KinematicsIntegratorNode,
 
 
 def build() -> list:
-    integrator = KinematicsIntegratorNode(direct=True, extra_params=RECORD_PARAMS)
+    integrator = KinematicsIntegratorNode(direct=True, extra_params=RECORD_PARAMS + PLAY_PARAMS)
+    nodes: list = []
     try:
-        conditioner = ImuConditioner(handoff=integrator)
+        conditioner = ImuConditioner(handoff=integrator, feed=bag_feed(integrator, nodes))
+        nodes += [conditioner, integrator]
     except BaseException:
         integrator.destroy_node()
         raise
@@ -165,7 +215,7 @@ def build() -> list:
 
 def main(argv=None) -> int:
     names = {p.name for p in CONDITIONER_PARAMS}
-    specs = CONDITIONER_PARAMS + [p for p in INTEGRATOR_PARAMS + RECORD_PARAMS
+    specs = CONDITIONER_PARAMS + [p for p in INTEGRATOR_PARAMS + RECORD_PARAMS + PLAY_PARAMS
                                   if p.name not in names]
     return run_main(NAME, __doc__.strip(), specs, build, argv)
 

@@ -20,6 +20,8 @@ refused here too (logged, one line naming the topic, exit status 2). Findings go
 from __future__ import annotations
 
 import sys
+import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -30,6 +32,7 @@ from rollover_kinematics.errors import NodeError, RolloverError
 from rollover_kinematics.io import cdr, outputs
 from rollover_kinematics.io.diagnostics import diagnostic_array_cdr, rest_attitude_array_cdr
 from rollover_kinematics.io.recording import OutputSink
+from rollover_kinematics.nodes.bag_feed import BagFeed
 from rollover_kinematics.nodes.handoff import ConditionedSink
 from rollover_kinematics.nodes.node_main import run_main
 from rollover_kinematics.nodes.node_params import (PROCESSING_PARAMS, Param,
@@ -74,7 +77,10 @@ class ImuConditioner(StreamNode):
     """Thin adapter: raw Imu CDR -> core Conditioner -> Imu CDR, and to `handoff` (the
     integrator of imu_pipeline) when one is given."""
 
-    def __init__(self, handoff: ConditionedSink | None = None, **kwargs) -> None:
+    def __init__(self, handoff: ConditionedSink | None = None,
+                 feed: Callable[[str], BagFeed] | None = None, **kwargs) -> None:
+        """`feed(imu_topic)`: the input read in this process (imu_pipeline bag:=, a
+        nodes/bag_feed.BagFeed) instead of subscribed to."""
         super().__init__(NAME, PARAMS, **kwargs)
         from geometry_msgs.msg import QuaternionStamped
         from sensor_msgs.msg import Imu
@@ -94,8 +100,11 @@ class ImuConditioner(StreamNode):
         self.handoff: ConditionedSink | None = handoff
         self.recording: OutputSink | None = None     # imu_pipeline record:= (composed.py)
         self.inbox = Inbox(timed=self.tracing)
-        self.input = PolledSubscription(self, Imu, v['imu_topic'], data_qos())
+        self.feed = feed(v['imu_topic']) if feed is not None else None
+        self.input = self.feed or PolledSubscription(self, Imu, v['imu_topic'], data_qos())
         self.in_name = self.input.topic_name
+        if self.feed is not None:
+            self.local_inputs.add(self.in_name)
         self.taken[self.in_name] = 0
         self.pub = self.create_publisher(Imu, outputs.IMU_FILTERED_TOPIC, data_qos())
         self.out_name = self.pub.topic_name
@@ -147,6 +156,8 @@ class ImuConditioner(StreamNode):
         self._send()
         if not self.blocked():
             self.inbox.fill(self.input, self.batch_size)
+            if self.feed is not None and self.feed.ended and self.in_name not in self.eos_expected:
+                self._end_of_bag(self.feed.total)
         if self.inbox:
             self._process()
         self.report_progress()
@@ -156,6 +167,12 @@ class ImuConditioner(StreamNode):
         state = self.end_state()
         if state != 'running' and not self.inbox:
             self._finish(state)
+
+    def _end_of_bag(self, count: int) -> None:
+        """bag:= the whole bag has been read (no upstream end of stream: local_inputs)."""
+        self.eos_expected[self.in_name] = int(count)
+        self.eos_time = self.eos_time or time.monotonic()
+        self.get_logger().info(f'end of the bag: {self.in_name} {count} messages')
 
     def _process(self, force: bool = False) -> None:
         if self.failed:                       # counted as taken, not processed
@@ -170,6 +187,10 @@ class ImuConditioner(StreamNode):
             return
         if len(arr.stamps_ns) == len(msgs):   # else rx_t does not line up: not traced
             self.trace.add('received', arr.stamps_ns, rx_t)
+            due = self.feed.due_wall_ns(arr.stamps_ns) \
+                if self.feed is not None and self.trace.path is not None else None
+            if due is not None:      # a sensor's real time: the live latency's origin
+                self.trace.add('due', arr.stamps_ns, due)
         self.check_stamps(self.rx_stats, arr.stamps_ns, self.in_name)
         values = np.hstack([arr.angular_velocity, arr.linear_acceleration])
         self._check_input(arr.stamps_ns, values)

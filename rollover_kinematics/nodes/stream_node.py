@@ -133,6 +133,7 @@ class StreamNode(Node):
         self._eos_sent_t: float | None = None       # when this node sent its end of stream
         self._no_publisher_t: dict[str, float] = {}
         self.vanished: dict[str, int] = {}          # input topic -> taken when it vanished
+        self.local_inputs: set[str] = set()   # inputs read in process (no DDS)
         self._reason: str | None = None
         self._drain_timer = None
         self._drain_t = self._drain_warned = 0.0
@@ -216,7 +217,7 @@ class StreamNode(Node):
         if self._eos_sent_t is not None and any(msg.name in c for c in self.consumers.values()):
             self.consumer_ends[msg.name] = int.from_bytes(msg.level, 'little') \
                 if isinstance(msg.level, bytes) else int(msg.level)
-        mine = set(self.taken)
+        mine = set(self.taken) - self.local_inputs
         for kv in msg.values:
             if kv.key in mine:
                 try:
@@ -261,7 +262,7 @@ class StreamNode(Node):
         PUBLISHER_GONE_S without announcing its end (noted in `vanished`)."""
         now = time.monotonic()
         for topic, count in self.taken.items():
-            if topic in self.eos_expected or count == 0:
+            if topic in self.eos_expected or count == 0 or topic in self.local_inputs:
                 self._no_publisher_t.pop(topic, None)
                 continue
             try:

@@ -79,22 +79,25 @@ def run_graph_measured(bag: Path, out: Path, layout: str, *, rate: float = 0.0,
                        timeout_s: float = 1200.0, env: dict[str, str] | None = None,
                        log_dir: Path | None = None,
                        extra_nodes: dict[str, list[str]] | None = None,
-                       on_poll=None) -> dict:
+                       on_poll=None, extra: dict[str, list[str]] | None = None) -> dict:
     """One graph run (as `run` builds it); per-process CPU and RSS, wall, errors.
 
     `extra_nodes`: more processes {node name: argv}, waited for like the graph's own
-    (and by the player before it plays). `on_poll(procs)`: called while it runs.
+    (and by the player before it plays); `extra`: more arguments per node process.
+    `on_poll(procs)`: called while it runs.
     """
     from rollover_kinematics.graph.runner import Graph, child_env, graph_commands
     commands = graph_commands(bag, out, PARAMS, rate, filter_mode, publish_rate, layout,
-                              overwrite=True)
-    if extra_nodes:      # started before the player, which waits for their progress too
-        player = commands.pop('bag_player')
+                              overwrite=True, extra=extra)
+    if extra_nodes:      # started before the player (single: the pipeline, which plays
+        # the bag), which waits for their progress too
+        name = 'bag_player' if 'bag_player' in commands else 'imu_pipeline'
+        player = commands.pop(name)
         commands.update(extra_nodes)
         at = next(i for i, arg in enumerate(player) if arg.startswith('wait_for_nodes:='))
         names = ast.literal_eval(player[at].partition(':=')[2]) + list(extra_nodes)
         player[at] = 'wait_for_nodes:=[' + ', '.join(f"'{n}'" for n in names) + ']'
-        commands['bag_player'] = player
+        commands[name] = player
     graph = Graph(commands, env or child_env(), echo=False, log_dir=log_dir,
                   require_end=True)
     usage: dict[str, dict] = {}

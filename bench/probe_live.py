@@ -96,14 +96,14 @@ WAIT_FOR = ['/rollover/odometry', '/rollover/accel']
 
 
 def one_run(bag: Path, work: Path, qos: str, pace: float,
-            wait: bool = True) -> tuple[int, int, int, float]:
+            wait: bool = True, layout: str = 'composed') -> tuple[int, int, int, float]:
     """(odometry received, accel received, odometry published, graph s) of one live run."""
     from rollover_kinematics.graph.runner import Graph, child_env, graph_commands
     env = child_env()
     extra = {'imu_pipeline': ['-p', f'live_pace:={pace}']}
     consumer = [sys.executable, __file__, f'--as-{CONSUMER}', qos]
     side = Graph({'occupant_probe': consumer}, env, echo=False)
-    graph = Graph(graph_commands(bag, work / 'rec', PARAMS, 1.0, 'causal', 1000.0, 'composed',
+    graph = Graph(graph_commands(bag, work / 'rec', PARAMS, 1.0, 'causal', 1000.0, layout,
                                  extra=extra, wait_for_subscribers=WAIT_FOR if wait else ()),
                   env, echo=False, require_end=True)
     side.start()
@@ -143,6 +143,7 @@ def main() -> int:
     parser.add_argument('--runs', type=int, default=5)
     parser.add_argument('--qos', default='10')
     parser.add_argument('--pace', type=float, default=1.5)
+    parser.add_argument('--layout', default='composed', help="run's --layout")
     parser.add_argument('--seconds', type=float, default=2.5)
     parser.add_argument('--no-wait', action='store_true',
                         help='start the stream without waiting for the probe to match')
@@ -168,9 +169,10 @@ def main() -> int:
             work = tmp / f'run{run}'
             work.mkdir()
             odometry, accel, published, seconds = one_run(tmp / 'sim', work, args.qos,
-                                                          args.pace, not args.no_wait)
+                                                          args.pace, not args.no_wait,
+                                                          args.layout)
             rows.append((odometry, accel, published))
-            print(f'run {run + 1}: {args.consumer}, qos {args.qos}, '
+            print(f'run {run + 1}: {args.layout}, {args.consumer}, qos {args.qos}, '
                   f'{"no wait" if args.no_wait else "waited for"}, live_pace '
                   f'{args.pace:g}: received {odometry}/{published} odometry, '
                   f'{accel}/{published} accel '

@@ -150,8 +150,10 @@ class SchedWatch:
 LIVE_EDGE_S = 1.5     # s of stamps: the bias window (0.3 s) and its paced backlog are out
 
 
-def run_live(bag: Path, work: Path, layout: str, seconds: float) -> dict:
-    """(a): rate 1.0, causal, 1 kHz live topics; latency from the nodes' traces."""
+def run_live(bag: Path, work: Path, layout: str, seconds: float,
+             live_pace: float | None = None) -> dict:
+    """(a): rate 1.0, causal, 1 kHz live topics; latency from the nodes' traces.
+    `live_pace`: the conditioner's and integrator's (None: as `run` sets it)."""
     from rollover_kinematics.graph.runner import child_env
     from rollover_kinematics.nodes.stream_stats import TRACE_ENV
     tag = f'live_{layout}'
@@ -159,15 +161,20 @@ def run_live(bag: Path, work: Path, layout: str, seconds: float) -> dict:
     traces.mkdir(parents=True, exist_ok=True)
     env = child_env()
     env[TRACE_ENV] = str(traces)
-    extra = downstream_recorder(work / f'downstream_{tag}') if layout == 'composed' else None
+    extra = downstream_recorder(work / f'downstream_{tag}') if layout != 'separate' else None
     sched = SchedWatch()
     r = graphrun.run_graph_measured(bag, out, layout, rate=1.0, filter_mode='causal',
                                     publish_rate=1000.0, timeout_s=seconds * 4 + 120, env=env,
-                                    log_dir=traces, extra_nodes=extra, on_poll=sched)
+                                    log_dir=traces, extra_nodes=extra, on_poll=sched,
+                                    extra=None if live_pace is None else {
+                                        name: ['-p', f'live_pace:={live_pace:g}'] for name in
+                                        ('imu_pipeline', 'imu_conditioner',
+                                         'kinematics_integrator')})
     if r['error']:
         return r
     tr = load_traces(traces)
-    sent = tr['bag_player']['sent']
+    # from the player's publish; single (no player): from when the sample was due
+    sent = tr['bag_player']['sent'] if 'bag_player' in tr else tr['imu_conditioner']['due']
     # from 0.5 s after the first sample to the last: the streaming, start-up excluded
     r['main_thread_share'] = sched.shares(int(sent[1].min()) + 500_000_000,
                                           int(sent[1].max()))
@@ -573,6 +580,8 @@ def main() -> int:
     parser.add_argument('--plain', action='store_true', help='also the plain-way graph')
     parser.add_argument('--plain-s', type=float, default=1.0, help='plain-graph bag, s')
     parser.add_argument('--only', choices=('live', 'replay'))
+    parser.add_argument('--live-pace', type=float, help="live: the pipeline's live_pace "
+                        "(default: run's, 1.5 x the rate; 0 = not paced)")
     parser.add_argument('--layouts', default='composed,separate')
     parser.add_argument('--json', type=Path)
     parser.add_argument('--keep', type=Path, help='keep the work directory (bags, traces) '
@@ -600,7 +609,7 @@ def run_cases(args: argparse.Namespace, work: Path) -> int:
     if args.only in (None, 'live'):
         live_bag = make_bag(work / f'bag_{args.live_s:g}s', args.live_s)
         for layout in layouts:
-            r = run_live(live_bag, work, layout, args.live_s)
+            r = run_live(live_bag, work, layout, args.live_s, args.live_pace)
             results[f'live_{layout}'] = r
             print_live(f'(a) live, {layout}: 10 kHz at rate 1.0, causal, publish-rate 1000 '
                        f'(player publish -> a recorder\'s DDS receipt)', r)

@@ -45,7 +45,8 @@ DESCRIPTIONS = {
     'bag': 'input bag (player)',
     'output': 'output bag directory (recorder)',
     'params_file': "ROS 2 parameter file for every node ('' = none, as run)",
-    'layout': 'separate: one process per node; composed: conditioner + integrator in one',
+    'layout': 'separate: one process per node; composed: conditioner + integrator in one; '
+              'single: that process also plays the bag (no player; use_player is ignored)',
     'rate': 'player rate: 1.0 real time, 0 as fast as the graph takes the samples',
     'filter_mode': 'zero_phase or causal (conditioner and integrator)',
     'publish_rate_hz': 'integrator outputs per second (0 = every sample)',
@@ -57,20 +58,21 @@ DESCRIPTIONS = {
     'record': 'start the recorder',
     'exit_at_end': 'nodes exit at the end of the stream',
 }
-CHOICES = {'layout': ['separate', 'composed'], 'filter_mode': ['zero_phase', 'causal']}
+CHOICES = {'layout': ['separate', 'composed', 'single'],
+           'filter_mode': ['zero_phase', 'causal']}
 
 
 def _nodes(context):
     arg = {name: LaunchConfiguration(name).perform(context) for name in DEFAULTS}
     files = [arg['params_file']] if arg['params_file'] else []
     exit_at_end = arg['exit_at_end']
-    separate = arg['layout'] == 'separate'
+    separate, single = arg['layout'] == 'separate', arg['layout'] == 'single'
     conditioner = {'filter_mode': arg['filter_mode'], 'imu_topic': arg['imu_topic'],
                    'exit_at_end': exit_at_end}
     integrator = {'filter_mode': arg['filter_mode'],
                   'publish_rate_hz': float(arg['publish_rate_hz']), 'exit_at_end': exit_at_end}
     nodes = []
-    if arg['use_player'] == 'true':
+    if arg['use_player'] == 'true' and not single:
         wait_for = ['imu_conditioner'] + (['kinematics_integrator'] if separate else [])
         if arg['record'] == 'true':
             wait_for.append('bag_recorder')
@@ -89,8 +91,11 @@ def _nodes(context):
                           parameters=files + [integrator]))
     else:
         # Both nodes of the composed process read the same parameter list (each takes its own).
+        play = [{'bag': arg['bag'], 'play_rate': float(arg['rate']),
+                 'wait_for_nodes': ['bag_recorder'] if arg['record'] == 'true' else [],
+                 'wait_for_nodes_s': float(arg['wait_for_subscribers_s'])}] if single else []
         nodes.append(Node(package=PACKAGE, executable='imu_pipeline', name='imu_pipeline',
-                          output='screen', parameters=files + [conditioner, integrator]))
+                          output='screen', parameters=files + [conditioner, integrator] + play))
     if arg['record'] == 'true':
         recorder = Node(package=PACKAGE, executable='bag_recorder', name='bag_recorder',
                         output='screen', parameters=files + [{

@@ -145,3 +145,36 @@ while time.monotonic() < deadline:
         break
 print(f'odometry messages: {len(got)}', flush=True)
 """
+
+
+def test_single_layout_commands():
+    """--layout single: imu_pipeline alone plays the bag (bag:=, play_rate:=, waiting for
+    the Foxglove bridge if any), with a 5 ms tick live; --live-pace 0 leaves it unpaced."""
+    from rollover_kinematics.graph.runner import LIVE_PACE, SINGLE_LIVE_TICK_S, graph_commands
+    live = graph_commands(Path('in'), Path('out'), None, 1.0, 'causal', 1000.0, 'single',
+                          foxglove='8765')
+    assert set(live) == {'imu_pipeline', 'foxglove_bridge'}
+    args = live['imu_pipeline']
+    for expected in ('bag:=in', 'play_rate:=1.0', f'tick_s:={SINGLE_LIVE_TICK_S}',
+                     f'live_pace:={LIVE_PACE}', "wait_for_nodes:=['foxglove_bridge']",
+                     'record:=out'):
+        assert expected in args, (expected, args)
+    replay = graph_commands(Path('in'), Path('out'), None, 0.0, None, 0.0, 'single')
+    assert not [a for a in replay['imu_pipeline'] if a.startswith(('tick_s', 'live_pace'))]
+    unpaced = graph_commands(Path('in'), Path('out'), None, 1.0, 'causal', 1000.0, 'composed',
+                             live_pace=0.0)
+    assert not [a for a in unpaced['imu_pipeline'] if a.startswith('live_pace')]
+    assert 'bag_player' in unpaced and not [a for a in unpaced['imu_pipeline']
+                                            if a.startswith('bag:=')]
+
+
+@pytest.mark.parametrize('value, ok', [(0.002, True), (0.1, True), (0.0005, False),
+                                       (0.2, False), ('fast', False)])
+def test_tick_s_is_checked(value, ok):
+    from rollover_kinematics.errors import NodeError
+    from rollover_kinematics.nodes.node_params import tick_period
+    if ok:
+        assert tick_period({'tick_s': value}) == value
+    else:
+        with pytest.raises(NodeError, match="parameter 'tick_s' must be"):
+            tick_period({'tick_s': value})

@@ -115,6 +115,7 @@ def test_run_refuses_bad_input_in_one_line_with_exit_2(bad, tmp_path, layout, ki
 @pytest.mark.parametrize('args, reason', [
     (['--rate', '-1'], '--rate must be a number >= 0'),
     (['--publish-rate', 'nan'], '--publish-rate must be a number >= 0'),
+    (['--live-pace', '-1', '--rate', '1'], '--live-pace must be a number >= 0'),
     (['--imu-topic', '/no/such'], "no topic '/no/such'"),
     (['--domain-id', '300'], '--domain-id must be in 0..232'),
     (['--foxglove', 'localhost'], '--foxglove must be [HOST:]PORT'),

@@ -43,6 +43,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser.add_argument('--wait-for-subscribers-timeout', type=float, default=60.0,
                         metavar='S', help='--wait-for-subscribers: fail (exit 2, naming the '
                                           'topic) after this many s (default 60)')
+    parser.add_argument('--live-pace', type=float, metavar='S',
+                        help='live (--rate > 0): publish a backlog (the bias window\'s '
+                             'results) at most S x real time, for shallow keep-last '
+                             'consumers (default 1.5 x --rate; 0: at once, the lowest '
+                             'latency after the bias window)')
     parser.add_argument('--imu-topic', default='/imu/data_raw', help='IMU topic (/imu/data_raw)')
     parser.add_argument('--timeout', type=float, default=3600.0, help='give up after this many s')
     parser.add_argument('--force', action='store_true', help='replace an existing output')
@@ -71,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
                     args.timeout, echo=not args.quiet, domain_id=args.domain_id,
                     on_start=announce, foxglove=args.foxglove,
                     wait_for_subscribers=args.wait_for_subscribers,
-                    wait_for_subscribers_s=args.wait_for_subscribers_timeout)
+                    wait_for_subscribers_s=args.wait_for_subscribers_timeout,
+                    live_pace=args.live_pace)
     print(out)
     return 0

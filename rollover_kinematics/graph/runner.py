@@ -44,6 +44,7 @@ NODE_MODULES = {
     'foxglove_bridge': 'rollover_kinematics.nodes.foxglove_bridge',
 }
 LIVE_PACE = 1.5           # live_pace = this x --rate (nodes/publishing.Outbox)
+SINGLE_LIVE_TICK_S = 0.005   # --layout single, live: the pipeline's tick_s
 PLAYER_WAIT_S = 60.0       # the player's wait for its subscribers and wait_for_nodes
 WAIT_FOR_SUBSCRIBERS_S = 60.0   # --wait-for-subscribers: how long the pipeline waits
 FOXGLOVE_WAIT_S = 30.0     # how long the stream waits for a Foxglove viewer to subscribe
@@ -75,13 +76,15 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
                    extra: dict[str, list[str]] | None = None,
                    foxglove: str | None = None,
                    wait_for_subscribers: Sequence[str] = (),
-                   wait_for_subscribers_s: float = WAIT_FOR_SUBSCRIBERS_S) -> dict[str, list[str]]:
+                   wait_for_subscribers_s: float = WAIT_FOR_SUBSCRIBERS_S,
+                   live_pace: float | None = None) -> dict[str, list[str]]:
     """{node process name: argv} of the graph (player last); with `foxglove` ([HOST:]PORT)
     also foxglove_bridge, which the player waits for (and it for a viewer, at most
     FOXGLOVE_WAIT_S). `wait_for_subscribers` ('TOPIC' or 'TOPIC=N'): the conditioner and
     the integrator take no input (and the player, which waits for them, does not start)
     until those of their output topics have 1 (N) matched subscriptions, at most
-    `wait_for_subscribers_s` (then they exit 2 naming the topic)."""
+    `wait_for_subscribers_s` (then they exit 2 naming the topic). `live_pace` (rate > 0):
+    the conditioner's and integrator's (None: LIVE_PACE x rate; 0: not paced)."""
     if layout not in LAYOUTS:
         raise RunError(f'--layout must be one of {", ".join(LAYOUTS)}', 2)
     python = python or sys.executable
@@ -103,9 +106,10 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
         conditioner += gate
         integrator += gate
         player_wait_s = max(player_wait_s, float(wait_for_subscribers_s) + PLAYER_WAIT_S)
-    if rate > 0:   # live: backlogs (the bias window's results) spread over time
-        conditioner.append(_p('live_pace', LIVE_PACE * float(rate)))
-        integrator.append(_p('live_pace', LIVE_PACE * float(rate)))
+    pace = LIVE_PACE * float(rate) if live_pace is None else float(live_pace)
+    if rate > 0 and pace > 0:   # live: backlogs (the bias window's results) spread over time
+        conditioner.append(_p('live_pace', pace))
+        integrator.append(_p('live_pace', pace))
     if filter_mode:
         conditioner.append(_p('filter_mode', filter_mode))
         integrator.append(_p('filter_mode', filter_mode))   # it aligns the causal delays
@@ -129,6 +133,8 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
                                           _p('wait_for_client_s', FOXGLOVE_WAIT_S))
         wait_for.append('foxglove_bridge')
     if layout == 'single':      # the pipeline plays the bag itself (nodes/bag_feed.py)
+        if rate > 0:            # live: half the CPU of a 2 ms tick (README, Benchmarks)
+            pipeline.append(_p('tick_s', SINGLE_LIVE_TICK_S))
         commands['imu_pipeline'] = cmd('imu_pipeline', *pipeline, _p('bag', str(source)),
                                        _p('play_rate', float(rate)),
                                        _p('wait_for_nodes', wait_for[1:]),
@@ -414,10 +420,14 @@ def check_wait_for(entries: Sequence[str], timeout_s: float, point_names=()) -> 
 
 
 def check_options(rate: float, publish_rate: float, timeout_s: float,
-                  domain_id: int | None, foxglove: str | None = None) -> None:
+                  domain_id: int | None, foxglove: str | None = None,
+                  live_pace: float | None = None) -> None:
     """RunError (status 2) for an option out of range (named as on the command line)."""
     import math
-    for option, value, low in (('--rate', rate, 0.0), ('--publish-rate', publish_rate, 0.0)):
+    checked = [('--rate', rate, 0.0), ('--publish-rate', publish_rate, 0.0)]
+    if live_pace is not None:
+        checked.append(('--live-pace', live_pace, 0.0))
+    for option, value, low in checked:
         if not (math.isfinite(value) and value >= low):
             raise RunError(f'{option} must be a number >= {low:g}, got {value:g}', 2)
     if not (timeout_s > 0):
@@ -435,7 +445,8 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
               extra: dict[str, list[str]] | None = None, domain_id: int | None = None,
               on_start=None, foxglove: str | None = None,
               wait_for_subscribers: Sequence[str] = (),
-              wait_for_subscribers_s: float = WAIT_FOR_SUBSCRIBERS_S) -> Path:
+              wait_for_subscribers_s: float = WAIT_FOR_SUBSCRIBERS_S,
+              live_pace: float | None = None) -> Path:
     """Run the graph from bag `source` to bag `out`; RunError if anything fails.
 
     The recorder writes into a staging folder beside `out`; only a run that ends well
@@ -453,14 +464,14 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
     (foxglove_bridge); the stream starts when a viewer subscribes, or after FOXGLOVE_WAIT_S.
     `wait_for_subscribers` ('TOPIC' or 'TOPIC=N', output topics published on DDS): the
     stream starts only once each has 1 (N) matched subscriptions; after
-    `wait_for_subscribers_s` run fails with exit status 2 naming the topic.
-    """
+    `wait_for_subscribers_s` run fails with exit status 2 naming the topic (`live_pace`:
+    graph_commands')."""
     import json
     import shutil
     import tempfile
 
     source, out = Path(source), Path(out)
-    check_options(rate, publish_rate, timeout_s, domain_id, foxglove)
+    check_options(rate, publish_rate, timeout_s, domain_id, foxglove, live_pace)
     _check_run(source, out, params, imu_topic, overwrite, layout, wait_for_subscribers,
                wait_for_subscribers_s)
     env = child_env(domain_id)
@@ -477,7 +488,8 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
         commands = graph_commands(source, recorded, params, rate, filter_mode, publish_rate,
                                   layout, imu_topic, False, extra=extra, foxglove=foxglove,
                                   wait_for_subscribers=wait_for_subscribers,
-                                  wait_for_subscribers_s=wait_for_subscribers_s)
+                                  wait_for_subscribers_s=wait_for_subscribers_s,
+                                  live_pace=live_pace)
         graph = Graph(commands, env, echo, require_end=True)
         # if `run` dies, the recorder itself moves its bag to OUT.incomplete (node_main)
         # (the recorder process, or imu_pipeline recording in its own process)

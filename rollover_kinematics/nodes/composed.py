@@ -22,7 +22,7 @@ reported progress) instead of subscribing to it: no player process and no DDS fo
 input (`run --layout single`); the topic is then not on the wire.
 
 The recording is paced (io/recording.py): the nodes' ticks only gather what they record,
-and a timer of its own (every TICK_PERIOD_S) hands the writer a piece or two of about
+and a timer of its own (every tick_s) hands the writer a piece or two of about
 chunk_size bytes, so that no tick waits for the writer's whole backlog (a live stream's
 latency).
 """
@@ -47,7 +47,6 @@ from rollover_kinematics.nodes.kinematics_integrator import KinematicsIntegrator
 from rollover_kinematics.nodes.node_main import run_main
 from rollover_kinematics.nodes.node_params import Param
 from rollover_kinematics.nodes.qos import offered_profiles
-from rollover_kinematics.nodes.stream_node import TICK_PERIOD_S
 from rollover_kinematics.nodes.ticking import steady_timer
 
 NAME = 'imu_pipeline'
@@ -184,7 +183,7 @@ def pipeline_recording(integrator: KinematicsIntegratorNode,
     integrator.get_logger().info(f'recording {", ".join(topics)} -> {v["record"]} '
                                  f'(log time {v["log_time"]})')
     sink = PipelineRecording(recording, [integrator, conditioner])
-    sink.timer = steady_timer(integrator, TICK_PERIOD_S, sink.pump)
+    sink.timer = steady_timer(integrator, integrator.tick_s, sink.pump)
     return sink
 
 

@@ -39,7 +39,8 @@ from rollover_kinematics.nodes.node_params import (PROCESSING_PARAMS, Param,
                                                   reconstruction_param_specs)
 from rollover_kinematics.nodes.publishing import Outbox, PolledSubscription, raw_publish_fn
 from rollover_kinematics.nodes.qos import data_qos, latched_qos, max_in_flight
-from rollover_kinematics.nodes.stream_node import TICK_PERIOD_S, StreamNode
+from rollover_kinematics.nodes import node_params
+from rollover_kinematics.nodes.stream_node import StreamNode
 from rollover_kinematics.nodes.stream_stats import Inbox, StreamStats
 from rollover_kinematics.nodes.subscriber_gate import SubscriberGate
 
@@ -94,6 +95,7 @@ class ImuConditioner(StreamNode):
         self.lag_s = self.number('filter_lag_s', 0.0)
         self.publish_rate_hz = self.number('publish_rate_hz', 0.0)
         self.batch_size = int(self.number('batch_size', 1))
+        self.tick_s = node_params.tick_period(self.values)
         self.max_in_flight = max_in_flight(self)
         self.gap_limit_s = self.number('gap_limit_s', 0.0)
         self.check_end_condition(self.params, self.filter_mode)
@@ -120,7 +122,7 @@ class ImuConditioner(StreamNode):
         self.gate = SubscriberGate(self, [self.pub], self.values)
         self.streams = 0
         self.new_stream()
-        self.start_timer(TICK_PERIOD_S, self._tick)
+        self.start_timer(self.tick_s, self._tick)
         self.get_logger().info(f'{self.in_name} -> {self.out_name}, {self.filter_mode}')
 
     def new_stream(self) -> None:

@@ -39,7 +39,8 @@ from rollover_kinematics.nodes.publishing import (
     raw_publish_fn,
 )
 from rollover_kinematics.nodes.qos import data_qos, latched_qos, max_in_flight
-from rollover_kinematics.nodes.stream_node import TICK_PERIOD_S, StreamNode
+from rollover_kinematics.nodes import node_params
+from rollover_kinematics.nodes.stream_node import StreamNode
 from rollover_kinematics.nodes.stream_stats import Inbox, StreamStats
 from rollover_kinematics.nodes.subscriber_gate import SubscriberGate
 
@@ -83,6 +84,7 @@ class KinematicsIntegratorNode(StreamNode):
         self.check_end_condition(self.params, self.filter_mode)
         self.publish_rate_hz = self.number('publish_rate_hz', 0.0)
         self.batch_size = int(self.number('batch_size', 1))
+        self.tick_s = node_params.tick_period(self.values)
         self.max_in_flight = max_in_flight(self)
         self.gap_limit_s = self.number('gap_limit_s', 0.0)
         self.direct = direct
@@ -109,7 +111,7 @@ class KinematicsIntegratorNode(StreamNode):
         self.ended = False        # direct mode: the conditioner said end of stream
         self.end_problem = False
         self.new_stream()
-        self.start_timer(TICK_PERIOD_S, self._tick)
+        self.start_timer(self.tick_s, self._tick)
         self.get_logger().info(f'{"direct hand-off" if direct else self.in_name} -> '
                                f'{", ".join(self.out_names)}')
 

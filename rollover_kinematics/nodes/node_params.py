@@ -52,7 +52,10 @@ PROCESSING_PARAMS = [
                             "window's results, a stall) is spread over time for shallow "
                             'keep-last readers (0 = as fast as flow control allows; run '
                             'sets 1.5 x --rate when --rate > 0)'),
-    Param('batch_size', 2000, 'take and process at most this many samples per 2 ms tick'),
+    Param('batch_size', 2000, 'take and process at most this many samples per tick'),
+    Param('tick_s', 0.002, 'take, process and publish every this many s (a longer tick '
+                           'costs less CPU per sample and adds up to a tick of latency; '
+                           'run --layout single sets 0.005 when live)'),
     Param('max_in_flight', 3000, 'at most this many output samples sent and not yet taken '
                                  'downstream (< the data depth, 4000): the rest waits; no '
                                  'input is taken while more than half are in flight'),
@@ -139,3 +142,11 @@ def number(values: Mapping[str, Any], name: str, minimum: float | None = None) -
     if minimum is not None and value < minimum:
         raise NodeError(f'parameter {name!r} must be >= {minimum}, got {value!r}')
     return float(value)
+
+
+def tick_period(values: Mapping[str, Any]) -> float:
+    """`tick_s` (PROCESSING_PARAMS), s: NodeError unless in [0.001, 0.1]."""
+    tick_s = number(values, 'tick_s', 0.001)
+    if tick_s > 0.1:
+        raise NodeError(f"parameter 'tick_s' must be at most 0.1 s, got {tick_s:g}")
+    return tick_s

@@ -110,7 +110,8 @@ class ImuConditioner(StreamNode):
         self.taken[self.in_name] = 0
         self.pub = self.create_publisher(Imu, outputs.IMU_FILTERED_TOPIC, data_qos())
         self.out_name = self.pub.topic_name
-        self.outbox = Outbox([raw_publish_fn(self.pub)], pace=self.number('live_pace', 0.0))
+        self.outbox = Outbox([raw_publish_fn(self.pub)], pace=self.number('live_pace', 0.0),
+                             tick_s=self.tick_s)
         self.q0_pub = self.create_publisher(QuaternionStamped, outputs.INITIAL_ORIENTATION_TOPIC,
                                             latched_qos())
         self.q0_name = self.q0_pub.topic_name

@@ -93,7 +93,7 @@ class KinematicsIntegratorNode(StreamNode):
                      for t in outputs.output_topics(outputs.INTEGRATOR, self.params.point_names)]
         self.out_names = [p.topic_name for p in self.pubs]
         self.outbox = Outbox([raw_publish_fn(p) for p in self.pubs],
-                             pace=self.number('live_pace', 0.0))
+                             pace=self.number('live_pace', 0.0), tick_s=self.tick_s)
         for name in self.out_names:
             self.sent[name] = 0
         self.gate = SubscriberGate(self, self.pubs, self.values)

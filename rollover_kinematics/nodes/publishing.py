@@ -65,7 +65,7 @@ def publish_rows(fn: Callable[[bytes], None], rows: np.ndarray,
     return count
 
 
-PACE_CREDIT_NS = 4_000_000   # a paced Outbox resuming after idle: two ticks' worth
+PACE_CREDIT_TICKS = 2   # a paced Outbox resuming after idle: two ticks' worth of wall time
 
 
 class Outbox:
@@ -89,8 +89,9 @@ class Outbox:
     """
 
     def __init__(self, fns: Sequence[Callable[[bytes], None]], pace: float = 0.0,
-                 clock: Callable[[], int] = time.monotonic_ns):
+                 clock: Callable[[], int] = time.monotonic_ns, tick_s: float = 0.002):
         self.fns = list(fns)
+        self.credit_ns = int(PACE_CREDIT_TICKS * tick_s * 1e9)   # after idle: 2 ticks
         self.queue: deque[tuple[list[np.ndarray], np.ndarray]] = deque()
         self.pos = 0            # rows of the queue's head already sent
         self.waiting = 0
@@ -145,9 +146,9 @@ class Outbox:
         head = float(self.queue[0][1][self.pos])
         if self.edge is None or (self.caught_up and head < self.edge):
             self.edge = head    # the first row, or a new stream whose stamps start lower
-        else:    # after an idle spell at most PACE_CREDIT_NS of wall time counts
+        else:    # after an idle spell at most credit_ns of wall time counts
             elapsed = now - self.t_edge
-            self.edge += (min(elapsed, PACE_CREDIT_NS) if self.caught_up else elapsed) * self.pace
+            self.edge += (min(elapsed, self.credit_ns) if self.caught_up else elapsed) * self.pace
         self.t_edge = now
         self.caught_up = False
         self.edge = max(self.edge, head)     # the next row is always due (a gap in stamps)

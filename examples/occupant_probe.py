@@ -35,7 +35,9 @@ still received 684, 1417, 1577, 2116 and 936 of 2501 in 5 runs (load 1.7-2.9); v
 keep last 4000 (`QoSProfile(depth=4000)`, started before the graph, which waits for it)
 all 2501 in 5 of 5 runs (load 2.5-3.2, and in test/test_occupant_probe.py); the data QoS
 below all 2501 (its test) and needs no waiting: it also gets what was published before
-it matched.
+it matched. With the graph's CPU cut later (`run --layout single`: no player process, no
+DDS for the input), `10` received 2449-2490 of 2501 in 5 runs (load 1.1-1.4), the rest
+lost mostly among its first, slow callbacks.
 """
 import numpy as np
 import rclpy

@@ -142,6 +142,33 @@ def test_a_node_that_cannot_start_says_why_in_one_line_and_exits_2(module, args,
     assert last.startswith(f'{module}: error: ') and expected in last, last
 
 
+def test_single_pipeline_names_the_nodes_it_waited_for_and_exits_1(bags, tmp_path):
+    """imu_pipeline bag:= starts playing only once wait_for_nodes have reported progress;
+    after wait_for_nodes_s it exits 1 naming them, in one line."""
+    _, sim, _ = bags
+    out = tmp_path / 'out'
+    proc = _node(['-m', 'rollover_kinematics.nodes.composed', '--ros-args', '-p',
+                  f'bag:={sim}', '-p', f'record:={out}', '-p', 'exit_at_end:=true', '-p',
+                  "wait_for_nodes:=['nobody', 'foxglove_bridge']", '-p',
+                  'wait_for_nodes_s:=1.0'])
+    assert proc.returncode == 1, proc.stderr[-3000:]
+    assert 'Traceback' not in proc.stderr, proc.stderr[-3000:]
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last == ('imu_pipeline: error: not played: after waiting 1 s (wait_for_nodes_s) '
+                    'no progress report yet from nobody, foxglove_bridge (are they running, '
+                    'on the same ROS_DOMAIN_ID and RMW_IMPLEMENTATION?)'), last
+    assert 'playing' not in proc.stderr
+
+
+def test_single_pipeline_refuses_a_bad_bag_in_one_line(tmp_path):
+    proc = _node(['-m', 'rollover_kinematics.nodes.composed', '--ros-args', '-p',
+                  f'bag:={tmp_path / "missing"}', '-p', f'record:={tmp_path / "out"}'])
+    assert proc.returncode == 2, proc.stderr[-3000:]
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith('imu_pipeline: error: ') and 'missing' in last, last
+    assert not (tmp_path / 'out').exists()
+
+
 CRASHING_NODE = """
 import sys
 from rollover_kinematics.nodes.node_main import run_main

@@ -148,7 +148,7 @@ def test_single_pipeline_names_the_nodes_it_waited_for_and_exits_1(bags, tmp_pat
     _, sim, _ = bags
     out = tmp_path / 'out'
     proc = _node(['-m', 'rollover_kinematics.nodes.composed', '--ros-args', '-p',
-                  f'bag:={sim}', '-p', f'record:={out}', '-p', 'exit_at_end:=true', '-p',
+                  f'bag:={sim}', '-p', f'record:={out}', '-p',
                   "wait_for_nodes:=['nobody', 'foxglove_bridge']", '-p',
                   'wait_for_nodes_s:=1.0'])
     assert proc.returncode == 1, proc.stderr[-3000:]
@@ -158,6 +158,18 @@ def test_single_pipeline_names_the_nodes_it_waited_for_and_exits_1(bags, tmp_pat
                     'no progress report yet from nobody, foxglove_bridge (are they running, '
                     'on the same ROS_DOMAIN_ID and RMW_IMPLEMENTATION?)'), last
     assert 'playing' not in proc.stderr
+
+
+def test_single_pipeline_plays_the_bag_once_and_exits(bags, tmp_path):
+    """bag:= without exit_at_end: one stream (the bag), recorded, then the process exits 0
+    (it has no second stream to wait for)."""
+    _, sim, ref = bags
+    out = tmp_path / 'out'
+    proc = _node(['-m', 'rollover_kinematics.nodes.composed', '--ros-args', '-p',
+                  f'bag:={sim}', '-p', f'record:={out}', '-p', 'play_rate:=0.0'])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert 'end of stream (complete)' in proc.stderr, proc.stderr[-3000:]
+    assert list_topics(out)['/rollover/odometry'][1] == list_topics(ref)['/rollover/odometry'][1]
 
 
 def test_single_pipeline_refuses_a_bad_bag_in_one_line(tmp_path):

@@ -65,7 +65,8 @@ RECORD_PARAMS = [
 
 PLAY_PARAMS = [
     Param('bag', '', 'play this bag in this process (its imu_topic) instead of subscribing '
-                     "to imu_topic: no bag_player, no DDS for the input ('' = subscribe)"),
+                     "to imu_topic: no bag_player, no DDS for the input; one stream, then "
+                     "exit ('' = subscribe)"),
     Param('play_rate', 1.0, 'bag:= playback rate: 1.0 = real time, 0 = as fast as the '
                             'pipeline takes them'),
     Param('wait_for_nodes', [], 'bag:= nodes that must have reported progress before '
@@ -203,6 +204,8 @@ def build() -> list:
         integrator.destroy_node()
         raise
     integrator.recording = conditioner.recording = recording
+    if conditioner.feed is not None:       # bag:= is one stream: the process ends with it
+        integrator.exit_at_end = conditioner.exit_at_end = True
     if conditioner.gate is not None and integrator.gate is not None:
         conditioner.gate.add(integrator.gate)    # the conditioner takes both nodes' input
     # What start-up made (modules, rclpy, numpy, scipy: most of the tracked objects)

@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Streaming graph benchmark: throughput, latency and CPU of `rollover-kinematics run`.
 
-Cases, each for both layouts (separate: player, conditioner, integrator, recorder;
-composed: player and imu_pipeline, which records every sample itself):
+Cases, each for the layouts of --layouts (separate: player, conditioner, integrator,
+recorder; composed: player and imu_pipeline, which records every sample itself; single:
+imu_pipeline alone, which also plays the bag):
 
 (a) live: a 10 kHz bag at rate 1.0, causal filter, --publish-rate 1000: latency p50/p99
     per stage and end to end, from the player's publish to a recorder's DDS receipt of
@@ -28,7 +29,11 @@ bounded in time and child processes are stopped (SIGINT, SIGTERM, SIGKILL). Figu
 never assertions; the machine's load is printed with them.
 
     python bench/stream.py [--live-s 5] [--replay-s 6] [--repeat 3] [--only live|replay]
+                           [--layouts single,composed,separate] [--live-pace S]
                            [--plain] [--json out.json]
+
+In the single layout a live latency counts from when the sample was due (its stamp in
+real time from the first take), not from a player's publish.
 """
 from __future__ import annotations
 

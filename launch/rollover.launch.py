@@ -91,9 +91,11 @@ def _nodes(context):
                           parameters=files + [integrator]))
     else:
         # Both nodes of the composed process read the same parameter list (each takes its own).
-        play = [{'bag': arg['bag'], 'play_rate': float(arg['rate']),
+        play = [{'play_bag': arg['bag'], 'play_rate': float(arg['rate']),
                  'wait_for_nodes': ['bag_recorder'] if arg['record'] == 'true' else [],
-                 'wait_for_nodes_s': float(arg['wait_for_subscribers_s'])}] if single else []
+                 'wait_for_nodes_s': float(arg['wait_for_subscribers_s']),
+                 # live: the tick run gives it (graph/runner.SINGLE_LIVE_TICK_S)
+                 'tick_s': 0.005 if float(arg['rate']) > 0 else 0.002}] if single else []
         nodes.append(Node(package=PACKAGE, executable='imu_pipeline', name='imu_pipeline',
                           output='screen', parameters=files + [conditioner, integrator] + play))
     if arg['record'] == 'true':

@@ -148,14 +148,14 @@ print(f'odometry messages: {len(got)}', flush=True)
 
 
 def test_single_layout_commands():
-    """--layout single: imu_pipeline alone plays the bag (bag:=, play_rate:=, waiting for
+    """--layout single: imu_pipeline alone plays the bag (play_bag:=, play_rate:=, waiting for
     the Foxglove bridge if any), with a 5 ms tick live; --live-pace 0 leaves it unpaced."""
     from rollover_kinematics.graph.runner import LIVE_PACE, SINGLE_LIVE_TICK_S, graph_commands
     live = graph_commands(Path('in'), Path('out'), None, 1.0, 'causal', 1000.0, 'single',
                           foxglove='8765')
     assert set(live) == {'imu_pipeline', 'foxglove_bridge'}
     args = live['imu_pipeline']
-    for expected in ('bag:=in', 'play_rate:=1.0', f'tick_s:={SINGLE_LIVE_TICK_S}',
+    for expected in ('play_bag:=in', 'play_rate:=1.0', f'tick_s:={SINGLE_LIVE_TICK_S}',
                      f'live_pace:={LIVE_PACE}', "wait_for_nodes:=['foxglove_bridge']",
                      'record:=out'):
         assert expected in args, (expected, args)
@@ -165,7 +165,7 @@ def test_single_layout_commands():
                              live_pace=0.0)
     assert not [a for a in unpaced['imu_pipeline'] if a.startswith('live_pace')]
     assert 'bag_player' in unpaced and not [a for a in unpaced['imu_pipeline']
-                                            if a.startswith('bag:=')]
+                                            if a.startswith('play_bag:=')]
 
 
 @pytest.mark.parametrize('value, ok', [(0.002, True), (0.1, True), (0.0005, False),

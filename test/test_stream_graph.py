@@ -143,12 +143,12 @@ def test_a_node_that_cannot_start_says_why_in_one_line_and_exits_2(module, args,
 
 
 def test_single_pipeline_names_the_nodes_it_waited_for_and_exits_1(bags, tmp_path):
-    """imu_pipeline bag:= starts playing only once wait_for_nodes have reported progress;
+    """imu_pipeline play_bag:= starts playing only once wait_for_nodes have reported progress;
     after wait_for_nodes_s it exits 1 naming them, in one line."""
     _, sim, _ = bags
     out = tmp_path / 'out'
     proc = _node(['-m', 'rollover_kinematics.nodes.composed', '--ros-args', '-p',
-                  f'bag:={sim}', '-p', f'record:={out}', '-p',
+                  f'play_bag:={sim}', '-p', f'record:={out}', '-p',
                   "wait_for_nodes:=['nobody', 'foxglove_bridge']", '-p',
                   'wait_for_nodes_s:=1.0'])
     assert proc.returncode == 1, proc.stderr[-3000:]
@@ -161,20 +161,37 @@ def test_single_pipeline_names_the_nodes_it_waited_for_and_exits_1(bags, tmp_pat
 
 
 def test_single_pipeline_plays_the_bag_once_and_exits(bags, tmp_path):
-    """bag:= without exit_at_end: one stream (the bag), recorded, then the process exits 0
-    (it has no second stream to wait for)."""
+    """play_bag:= without exit_at_end: one stream (the bag), recorded, then the process exits 0
+    (it has no second stream to wait for); a relative imu_topic is resolved as a
+    subscription's would be."""
     _, sim, ref = bags
     out = tmp_path / 'out'
     proc = _node(['-m', 'rollover_kinematics.nodes.composed', '--ros-args', '-p',
-                  f'bag:={sim}', '-p', f'record:={out}', '-p', 'play_rate:=0.0'])
+                  f'play_bag:={sim}', '-p', f'record:={out}', '-p', 'play_rate:=0.0',
+                  '-p', 'imu_topic:=imu/data_raw'])
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert 'end of stream (complete)' in proc.stderr, proc.stderr[-3000:]
     assert list_topics(out)['/rollover/odometry'][1] == list_topics(ref)['/rollover/odometry'][1]
 
 
+def test_single_pipeline_refuses_an_existing_output_in_one_line(bags, tmp_path):
+    """An error after the bag feed was made (the record:= bag exists): exit 2, one line,
+    no traceback (the feed is destroyed as a subscription would be)."""
+    _, sim, _ = bags
+    out = tmp_path / 'out'
+    out.mkdir()
+    (out / 'metadata.yaml').write_text('rosbag2_bagfile_information: {}\n')
+    proc = _node(['-m', 'rollover_kinematics.nodes.composed', '--ros-args', '-p',
+                  f'play_bag:={sim}', '-p', f'record:={out}'])
+    assert proc.returncode == 2, proc.stderr[-3000:]
+    assert 'Traceback' not in proc.stderr, proc.stderr[-3000:]
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith('imu_pipeline: error: ') and str(out) in last, last
+
+
 def test_single_pipeline_refuses_a_bad_bag_in_one_line(tmp_path):
     proc = _node(['-m', 'rollover_kinematics.nodes.composed', '--ros-args', '-p',
-                  f'bag:={tmp_path / "missing"}', '-p', f'record:={tmp_path / "out"}'])
+                  f'play_bag:={tmp_path / "missing"}', '-p', f'record:={tmp_path / "out"}'])
     assert proc.returncode == 2, proc.stderr[-3000:]
     last = proc.stderr.strip().splitlines()[-1]
     assert last.startswith('imu_pipeline: error: ') and 'missing' in last, last

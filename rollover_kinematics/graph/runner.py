@@ -4,7 +4,7 @@ Starts bag_player, imu_conditioner, kinematics_integrator and bag_recorder, each
 process (`--layout separate`); or bag_player and imu_pipeline (`--layout composed`, the
 default): conditioner + integrator in one process, which records its outputs itself
 (`record:=`, no recorder process, no DDS for the recorded samples); or imu_pipeline alone
-(`--layout single`), which also plays the bag itself (`bag:=`: no player process, no DDS
+(`--layout single`), which also plays the bag itself (`play_bag:=`: no player process, no DDS
 for the input; the output topics are published as in composed). On a private
 ROS_DOMAIN_ID with the loopback-only Fast DDS profile (ros_env.loopback_ros_env), it
 waits until the stream has ended and every node has exited, and exits 0. If a node dies,
@@ -135,7 +135,7 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
     if layout == 'single':      # the pipeline plays the bag itself (nodes/bag_feed.py)
         if rate > 0:            # live: half the CPU of a 2 ms tick (README, Benchmarks)
             pipeline.append(_p('tick_s', SINGLE_LIVE_TICK_S))
-        commands['imu_pipeline'] = cmd('imu_pipeline', *pipeline, _p('bag', str(source)),
+        commands['imu_pipeline'] = cmd('imu_pipeline', *pipeline, _p('play_bag', str(source)),
                                        _p('play_rate', float(rate)),
                                        _p('wait_for_nodes', wait_for[1:]),
                                        _p('wait_for_nodes_s', player_wait_s))

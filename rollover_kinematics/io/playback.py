@@ -1,6 +1,6 @@
 """A bag's IMU samples in play order: from a start offset, pass after pass, paced by stamps.
 
-What bag_player publishes and what imu_pipeline plays in its own process (`bag:=`) come
+What bag_player publishes and what imu_pipeline plays in its own process (`play_bag:=`) come
 from the same `Playback`: the samples of a `BagSource` (header-stamp order), the first
 `start_offset_s` skipped, with `loop` each pass shifted by the bag's span plus one sample
 step so that the stamps keep increasing. The caller paces: `slices(budget, due_ns)` gives

@@ -1,4 +1,4 @@
-"""`BagFeed`: imu_pipeline's input read from a bag in its own process (`bag:=`).
+"""`BagFeed`: imu_pipeline's input read from a bag in its own process (`play_bag:=`).
 
 It gives the conditioner what `publishing.PolledSubscription` gives it, raw
 sensor_msgs/Imu CDR in header-stamp order through `take(limit, messages, times)`, but
@@ -70,6 +70,9 @@ class BagFeed:
                 self.behind_ns_max = max(self.behind_ns_max, int(behind / self.rate))
         self.total += count
         return count
+
+    def destroy(self) -> None:
+        """As a subscription's (the conditioner destroys its input): nothing to release."""
 
     def due_wall_ns(self, stamps_ns: np.ndarray) -> np.ndarray | None:
         """The wall time (time.time_ns) each sample was due at, by its stamp (a sensor's

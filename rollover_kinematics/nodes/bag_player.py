@@ -171,8 +171,8 @@ class BagPlayer(StreamNode):
         if self.playback.ended:
             self._end()
             return
-        if due is not None:
-            behind = self.playback.behind_ns(due)
+        if due is not None:        # after publishing, as the next sample waits now
+            behind = self.playback.behind_ns((time.monotonic() - self.t_play) * 1e9 * self.rate)
             if behind is not None:
                 self.behind_ns_max = max(self.behind_ns_max, int(behind / self.rate))
 

@@ -16,7 +16,7 @@ downstream node. `log_time`: 'header', 'receive' or 'auto' (io/recording.py). A 
 complete at the end of each stream (OUT, then OUT-0002, ... when exit_at_end is false)
 and on SIGINT/SIGTERM; a write error (a full disk) stops the process with exit status 1.
 
-`bag:=BAG` plays BAG's imu_topic in this process (nodes/bag_feed.py, paced by
+`play_bag:=BAG` plays BAG's imu_topic in this process (nodes/bag_feed.py, paced by
 `play_rate` as bag_player paces by `rate`, after the nodes of `wait_for_nodes` have
 reported progress) instead of subscribing to it: no player process and no DDS for the
 input (`run --layout single`); the topic is then not on the wire.
@@ -64,24 +64,24 @@ RECORD_PARAMS = [
 
 
 PLAY_PARAMS = [
-    Param('bag', '', 'play this bag in this process (its imu_topic) instead of subscribing '
+    Param('play_bag', '', 'play this bag in this process (its imu_topic) instead of subscribing '
                      "to imu_topic: no bag_player, no DDS for the input; one stream, then "
                      "exit ('' = subscribe)"),
-    Param('play_rate', 1.0, 'bag:= playback rate: 1.0 = real time, 0 = as fast as the '
+    Param('play_rate', 1.0, 'play_bag:= playback rate: 1.0 = real time, 0 = as fast as the '
                             'pipeline takes them'),
-    Param('wait_for_nodes', [], 'bag:= nodes that must have reported progress before '
+    Param('wait_for_nodes', [], 'play_bag:= nodes that must have reported progress before '
                                 'playing starts', 'string_array'),
-    Param('wait_for_nodes_s', 60.0, 'bag:= wait at most this long for wait_for_nodes, s; '
+    Param('wait_for_nodes_s', 60.0, 'play_bag:= wait at most this long for wait_for_nodes, s; '
                                     'then exit 1 naming them'),
 ]
 
 
 def bag_feed(integrator: KinematicsIntegratorNode,
              nodes: list) -> Callable[[str], BagFeed] | None:
-    """bag:= the conditioner's input (nodes/bag_feed.py), which starts once the nodes of
+    """play_bag:= the conditioner's input (nodes/bag_feed.py), which starts once the nodes of
     wait_for_nodes have reported progress to either node of `nodes` (filled in later)."""
     v = integrator.values
-    if not v['bag']:
+    if not v['play_bag']:
         return None
     names = [n.lstrip('/') for n in v['wait_for_nodes']]
     wait_s = integrator.number('wait_for_nodes_s', 0.0)
@@ -92,7 +92,7 @@ def bag_feed(integrator: KinematicsIntegratorNode,
         heard = {r.lstrip('/') for node in nodes for r in node.reporters}
         missing = [n for n in names if n not in heard]
         if not missing:
-            nodes[0].get_logger().info(f'playing {v["bag"]} at rate {rate:g}')
+            nodes[0].get_logger().info(f'playing {v["play_bag"]} at rate {rate:g}')
             return True
         if time.monotonic() - t_wait < wait_s:
             return False
@@ -101,7 +101,7 @@ def bag_feed(integrator: KinematicsIntegratorNode,
                           'on the same ROS_DOMAIN_ID and RMW_IMPLEMENTATION?)')
         error.exit_status = 1
         raise error
-    return lambda topic: BagFeed(v['bag'], topic, rate, ready=ready)
+    return lambda topic: BagFeed(v['play_bag'], topic, rate, ready=ready)
 
 
 class PipelineRecording:
@@ -204,7 +204,7 @@ def build() -> list:
         integrator.destroy_node()
         raise
     integrator.recording = conditioner.recording = recording
-    if conditioner.feed is not None:       # bag:= is one stream: the process ends with it
+    if conditioner.feed is not None:       # play_bag:= is one stream: the process ends with it
         integrator.exit_at_end = conditioner.exit_at_end = True
     if conditioner.gate is not None and integrator.gate is not None:
         conditioner.gate.add(integrator.gate)    # the conditioner takes both nodes' input

@@ -80,7 +80,7 @@ class ImuConditioner(StreamNode):
 
     def __init__(self, handoff: ConditionedSink | None = None,
                  feed: Callable[[str], BagFeed] | None = None, **kwargs) -> None:
-        """`feed(imu_topic)`: the input read in this process (imu_pipeline bag:=, a
+        """`feed(imu_topic)`: the input read in this process (imu_pipeline play_bag:=, a
         nodes/bag_feed.BagFeed) instead of subscribed to."""
         super().__init__(NAME, PARAMS, **kwargs)
         from geometry_msgs.msg import QuaternionStamped
@@ -102,7 +102,7 @@ class ImuConditioner(StreamNode):
         self.handoff: ConditionedSink | None = handoff
         self.recording: OutputSink | None = None     # imu_pipeline record:= (composed.py)
         self.inbox = Inbox(timed=self.tracing)
-        self.feed = feed(v['imu_topic']) if feed is not None else None
+        self.feed = feed(self.resolve_topic_name(v['imu_topic'])) if feed is not None else None
         self.input = self.feed or PolledSubscription(self, Imu, v['imu_topic'], data_qos())
         self.in_name = self.input.topic_name
         if self.feed is not None:
@@ -172,7 +172,7 @@ class ImuConditioner(StreamNode):
             self._finish(state)
 
     def _end_of_bag(self, count: int) -> None:
-        """bag:= the whole bag has been read (no upstream end of stream: local_inputs)."""
+        """play_bag:= the whole bag has been read (no upstream end of stream: local_inputs)."""
         self.eos_expected[self.in_name] = int(count)
         self.eos_time = self.eos_time or time.monotonic()
         self.get_logger().info(f'end of the bag: {self.in_name} {count} messages')

@@ -24,18 +24,27 @@ from rollover_kinematics.io.bag_source import BagSource
 from rollover_kinematics.io.playback import Playback
 
 
+def open_playback(bag: str | Path, topics: list[str], offset_ns: int = 0, loop: bool = False,
+                  loops: int = 0) -> Playback:
+    """The `topics` of `bag` to play (bag_player's and BagFeed's): BagError for a bag that
+    cannot be read, NodeError when it has no message on them or none after the offset."""
+    source = BagSource(bag, topics)
+    if sum(source.counts) == 0:
+        raise NodeError(f'{bag}: no messages on {", ".join(topics)}')
+    playback = Playback(source, offset_ns, loop, loops)
+    if playback.block is None:
+        raise NodeError(f'{bag}: no samples after the start offset, start_offset_s '
+                        f'({offset_ns / 1e9:g} s)')
+    return playback
+
+
 class BagFeed:
     """One IMU topic of a bag, played (see the module's docstring)."""
 
     def __init__(self, bag: str | Path, topic: str, rate: float, offset_ns: int = 0,
                  ready: Callable[[], bool] = lambda: True) -> None:
-        self.source = BagSource(bag, [topic])
-        if sum(self.source.counts) == 0:
-            raise NodeError(f'{bag}: no messages on {topic}')
-        self.playback = Playback(self.source, offset_ns)
-        if self.playback.block is None:
-            raise NodeError(f'{bag}: no samples after the start offset '
-                            f'({offset_ns / 1e9:g} s)')
+        self.playback = open_playback(bag, [topic], offset_ns)
+        self.source = self.playback.source
         self.bag = bag
         self.topic_name = topic
         self.rate = float(rate)
@@ -43,7 +52,6 @@ class BagFeed:
         self.t_play: int | None = None     # monotonic ns of the first take
         self.wall_play = 0                 # time.time_ns() then
         self.total = 0
-        self.behind_ns_max = 0
 
     @property
     def ended(self) -> bool:
@@ -64,10 +72,6 @@ class BagFeed:
             count += stop - start
         if times is not None and count:
             times.extend([time.time_ns()] * count)
-        if due is not None:
-            behind = self.playback.behind_ns(due)
-            if behind is not None:
-                self.behind_ns_max = max(self.behind_ns_max, int(behind / self.rate))
         self.total += count
         return count
 

@@ -16,9 +16,9 @@ import time
 import numpy as np
 
 from rollover_kinematics.errors import NodeError
-from rollover_kinematics.io.bag_source import BagSource, Block
+from rollover_kinematics.io.bag_source import Block
 from rollover_kinematics.io.outputs import IMU_RAW_TOPIC
-from rollover_kinematics.io.playback import Playback
+from rollover_kinematics.nodes.bag_feed import open_playback
 from rollover_kinematics.nodes.node_main import run_main
 from rollover_kinematics.nodes.node_params import Param
 from rollover_kinematics.nodes.publishing import raw_publish_fn
@@ -81,13 +81,8 @@ class BagPlayer(StreamNode):
         loops = int(self.number('loops', 0)) if self.loop else 1
         offset_ns = int(round(self.number('start_offset_s', 0.0) * 1e9))
 
-        self.source = BagSource(bag, topics)
-        if sum(self.source.counts) == 0:
-            raise NodeError(f'{bag}: no messages on {", ".join(topics)}')
-        self.playback = Playback(self.source, offset_ns, self.loop, loops)
-        if self.playback.block is None:
-            raise NodeError(f'{bag}: no samples after start_offset_s '
-                            f'({offset_ns / 1e9:g} s)')
+        self.playback = open_playback(bag, topics, offset_ns, self.loop, loops)
+        self.source = self.playback.source
 
         self.pubs = [self.create_publisher(Imu, t, data_qos()) for t in topics]
         self.topic_names = [p.topic_name for p in self.pubs]

@@ -55,7 +55,9 @@ def test_rate_1_is_never_ahead_of_the_sensor(bag):
     stamps = cdr.decode_imu(read_topic_raw(bag, IMU_RAW_TOPIC)[1]).stamps_ns
     messages: list[bytes] = []
     t0 = None
+    deadline = time.monotonic() + 30.0       # a 0.5 s bag: polled, not a fixed wait
     while not feed.ended:
+        assert time.monotonic() < deadline, 'the feed never ended'
         before = len(messages)
         feed.take(10_000, messages)
         now = time.monotonic_ns()

@@ -5,7 +5,7 @@ bags, read by decoders nobody here wrote.
 * /tf derived from odometry CDR rows (the recorder's and the bridge's way) equals the
   batch encoder's rows (the OUTPUTS row of `reconstruct`).
 * The MarkerArray through rclpy's own (de)serialiser (visualization_msgs wheel).
-* A `reconstruct` bag and `run` bags (both layouts: imu_pipeline's in-process recording,
+* A `reconstruct` bag and `run` bags (every layout: imu_pipeline's in-process recording,
   bag_recorder): /tf (one transform per odometry message, its pose), /tf_static and
   /rollover/vehicle (once, transient-local), and every message of every topic through
   mcap-ros2-support (Python) and through Foxglove's TypeScript readers (@mcap/core,
@@ -214,7 +214,7 @@ def _run_bag(work: Path, sim: Path, layout: str) -> Path:
     return out
 
 
-@pytest.fixture(scope='module', params=['composed', 'separate'])
+@pytest.fixture(scope='module', params=['composed', 'separate', 'single'])
 def run_bag(request, work, sim_bag):
     return _run_bag(work, sim_bag, request.param)
 
@@ -223,7 +223,7 @@ RUN = [pytest.mark.ros, pytest.mark.slow]
 
 
 @pytest.fixture(params=['batch', pytest.param('composed', marks=RUN),
-                        pytest.param('separate', marks=RUN)])
+                        pytest.param('separate', marks=RUN), pytest.param('single', marks=RUN)])
 def output_bag(request, work, sim_bag):
     if request.param == 'batch':
         bag = request.getfixturevalue('batch_bag')
@@ -309,7 +309,7 @@ def test_reconstruct_writes_the_viewer_topics(batch_bag):
 @pytest.mark.ros
 @pytest.mark.slow
 def test_run_writes_the_viewer_topics(run_bag):
-    """Both layouts: /tf once per recorded odometry message, equal to its pose and stamp."""
+    """Every layout: /tf once per recorded odometry message, equal to its pose and stamp."""
     _check_viewer_topics(run_bag)
     log, odometry, _ = read_topic_raw(run_bag, outputs.ODOMETRY_TOPIC)
     tf_log, tf, _ = read_topic_raw(run_bag, visual.TF_TOPIC)

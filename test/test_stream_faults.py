@@ -167,8 +167,8 @@ def _check_bag(out: Path, sent: int, complete_summary: bool = True) -> dict[str,
 
 
 # The process that records: the recorder (separate layout), imu_pipeline's in-process
-# recording (composed layout).
-RECORDERS = [('separate', 'bag_recorder'), ('composed', 'imu_pipeline')]
+# recording (composed and single layouts).
+RECORDERS = [('separate', 'bag_recorder'), ('composed', 'imu_pipeline'), ('single', 'imu_pipeline')]
 
 
 # --------------------------------------------------------------------------- signals

@@ -3,18 +3,24 @@
 the live graph (rate 1.0, causal, --publish-rate 1000, composed), as test/test_occupant_probe.py
 runs it: received / published (the integrator's end-of-stream count) per run.
 
-    python bench/probe_live.py [--runs 5] [--qos 10|tl4000|v4000] [--pace 1.5] [--seconds 2.5]
+    python bench/probe_live.py [--runs 5] [--qos 10|be10|tl4000|v4000] [--pace 1.5]
+                               [--seconds 2.5] [--layout composed|single|separate]
+                               [--consumer probe|counter] [--executor default|events]
                                [--no-wait]
 
---qos: the probe's subscriptions: `10` (the example as written: reliable, volatile, keep
-last 10), `tl4000` (reliable, transient-local, keep last 4000: the data QoS), `v4000`
-(reliable, volatile, keep last 4000); the example's code is not changed, its
-create_subscription is given the other profile. The graph waits for the probe's two
-subscriptions (`run --wait-for-subscribers /rollover/odometry --wait-for-subscribers
-/rollover/accel`) unless --no-wait. --pace: the pipeline's live_pace (0 = off;
-`run` sets 1.5 at rate 1.0). --cost: also the probe's own ceiling (pairs/s and CPU per
-pair when fed as fast as DDS delivers, no loss). Figures, never assertions; the machine's
-load is printed with them. Private ROS_DOMAIN_ID, loopback-only Fast DDS profile.
+--qos: the probe's subscriptions: `10` (the examples' default: reliable, volatile, keep
+last 10), `be10` (best effort, keep last 10), `tl4000` (reliable, transient-local, keep
+last 4000: the data QoS, the example as written), `v4000` (reliable, volatile, keep last
+4000); the example's code is not changed, its create_subscription is given the other
+profile. The graph waits for the probe's two subscriptions (`run --wait-for-subscribers
+/rollover/odometry --wait-for-subscribers /rollover/accel`) unless --no-wait. --pace:
+the pipeline's live_pace (0 = off; `run` sets 1.5 at rate 1.0). --consumer counter: a
+node that only counts (raw subscriptions, no work). --executor events: the probe spun by
+rclpy's EventsExecutor instead of rclpy.spin. With PROBE_TRACE=FILE the consumer writes
+each message's topic, stamp, callback wall time and process CPU time to FILE (to set
+beside the nodes' traces, ROLLOVER_KINEMATICS_TRACE_DIR). Figures, never assertions; the
+machine's load is printed with them. Private ROS_DOMAIN_ID, loopback-only Fast DDS
+profile.
 """
 from __future__ import annotations
 
@@ -22,6 +28,7 @@ import argparse
 import os
 import re
 import signal
+import struct
 import sys
 import tempfile
 import time
@@ -32,26 +39,56 @@ sys.path.insert(0, str(REPO))
 PROBE = REPO / 'examples' / 'occupant_probe.py'
 PARAMS = REPO / 'config' / 'j2114_dolly.yaml'
 CONSUMER = 'probe'
+EXECUTOR = 'default'
 
 
 def qos_profile(name: str):
     from rclpy.qos import DurabilityPolicy, QoSProfile
     if name == '10':
         return 10
+    if name == 'be10':       # best effort, keep last 10 (matches the reliable writers)
+        from rclpy.qos import ReliabilityPolicy
+        return QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
     durability = DurabilityPolicy.TRANSIENT_LOCAL if name.startswith('tl') else \
         DurabilityPolicy.VOLATILE
     return QoSProfile(depth=int(name.lstrip('tlv')), durability=durability)
 
 
-def as_probe(qos: str) -> None:
-    """Run the example with its subscriptions' QoS replaced by `qos`."""
+def as_probe(qos: str, executor: str = 'default') -> None:
+    """Run the example with its subscriptions' QoS replaced by `qos` (and, with executor
+    'events', rclpy.spin replaced by a spin in rclpy's EventsExecutor)."""
     import rclpy.node
+    if executor == 'events':
+        from rclpy.experimental import EventsExecutor
+
+        def spin(node):
+            ex = EventsExecutor()
+            ex.add_node(node)
+            while rclpy.ok():
+                ex.spin_once(timeout_sec=0.1)
+        rclpy.spin = spin
     sys.path.insert(0, str(PROBE.parent))
     original = rclpy.node.Node.create_subscription
     profile = qos_profile(qos)
 
+    trace = os.environ.get('PROBE_TRACE')
+    arrivals: list = []
+
     def create_subscription(self, msg_type, topic, callback, _qos, **kwargs):
+        if trace:
+            key = topic.rsplit('/', 1)[-1]
+
+            def traced(msg, callback=callback, key=key):
+                stamp = msg.header.stamp
+                arrivals.append((key, stamp.sec * 1_000_000_000 + stamp.nanosec,
+                                 time.time_ns(), time.process_time_ns()))
+                callback(msg)
+            return original(self, msg_type, topic, traced, profile, **kwargs)
         return original(self, msg_type, topic, callback, profile, **kwargs)
+    if trace:
+        import atexit
+        atexit.register(lambda: Path(trace).write_text(
+            ''.join(f'{k} {s} {t} {c}\n' for k, s, t, c in arrivals)))
     rclpy.node.Node.create_subscription = create_subscription
     import occupant_probe
     occupant_probe.main(sys.argv[:1] + [a for a in sys.argv if a.startswith(('--ros-args', '-p'))
@@ -67,10 +104,16 @@ def as_counter(qos: str) -> None:
     rclpy.init()
     node = rclpy.create_node('occupant_probe')
     counts = {'odometry': 0, 'accel': 0}
+    trace = os.environ.get('PROBE_TRACE')
+    arrivals: list = []
 
     def counter(key):
-        def on_msg(_msg):
+        def on_msg(msg):
             counts[key] += 1
+            if trace:
+                sec, nsec = struct.unpack_from('<iI', msg, 4)
+                arrivals.append((key, sec * 1_000_000_000 + nsec, time.time_ns(),
+                                 time.process_time_ns()))
         return on_msg
     node.create_subscription(Odometry, '/rollover/odometry', counter('odometry'),
                              qos_profile(qos), raw=True)
@@ -88,6 +131,8 @@ def as_counter(qos: str) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
+    if trace:
+        Path(trace).write_text(''.join(f'{k} {s} {t} {c}\n' for k, s, t, c in arrivals))
     print(f'occupant_probe: received {counts["odometry"]} odometry, {counts["accel"]} accel',
           flush=True)
 
@@ -101,7 +146,7 @@ def one_run(bag: Path, work: Path, qos: str, pace: float,
     from rollover_kinematics.graph.runner import Graph, child_env, graph_commands
     env = child_env()
     extra = {'imu_pipeline': ['-p', f'live_pace:={pace}']}
-    consumer = [sys.executable, __file__, f'--as-{CONSUMER}', qos]
+    consumer = [sys.executable, __file__, f'--as-{CONSUMER}', qos, '--executor', EXECUTOR]
     side = Graph({'occupant_probe': consumer}, env, echo=False)
     graph = Graph(graph_commands(bag, work / 'rec', PARAMS, 1.0, 'causal', 1000.0, layout,
                                  extra=extra, wait_for_subscribers=WAIT_FOR if wait else ()),
@@ -149,17 +194,19 @@ def main() -> int:
                         help='start the stream without waiting for the probe to match')
     parser.add_argument('--consumer', choices=('probe', 'counter'), default='probe',
                         help='the example, or a node that only counts (raw, no work)')
+    parser.add_argument('--executor', choices=('default', 'events'), default='default',
+                        help="the probe's rclpy.spin as written, or in rclpy's EventsExecutor")
     parser.add_argument('--as-probe', help=argparse.SUPPRESS)
     parser.add_argument('--as-counter', help=argparse.SUPPRESS)
     args, _ = parser.parse_known_args()
     if args.as_probe:
-        as_probe(args.as_probe)
+        as_probe(args.as_probe, args.executor)
         return 0
     if args.as_counter:
         as_counter(args.as_counter)
         return 0
-    global CONSUMER
-    CONSUMER = args.consumer
+    global CONSUMER, EXECUTOR
+    CONSUMER, EXECUTOR = args.consumer, args.executor
     from rollover_kinematics.commands.simulate import simulate_bag
     with tempfile.TemporaryDirectory(prefix='probe_live_') as tmp:
         tmp = Path(tmp)

@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """occupant_probe: the acceleration of an occupant's head, from the rollover stream.
 
-A minimal downstream node, written the plain ros2/examples way (rclpy and numpy only).
-It subscribes, with the QoS the graph publishes with (reliable, transient-local, keep last
+A minimal downstream node, written the plain ros2/examples way (rclpy only). It
+subscribes, with the QoS the graph publishes with (reliable, transient-local, keep last
 4000; see "QoS" below), to
 
     /rollover/odometry  nav_msgs/Odometry: pose.orientation = q_world_base,
@@ -17,29 +17,27 @@ pairs them by header stamp and publishes the rigid-body acceleration of the head
 (M = R(q_world_base), alpha = M^T angular acceleration, r = head_position_base: the head
 relative to the CG, m, base_link) on /occupant/head/accel (geometry_msgs/AccelStamped,
 frame world, the samples' stamp, angular = the angular acceleration, world; the same
-QoS). Once a second it logs how many messages it has received and published.
+QoS). Once a second it logs how many messages it has received and published. The
+vectors are tuples and the rotation is the quaternion formula: about 5 us a pair
+(numpy's small-array calls took 80 us).
 
 QoS: the data QoS, because the examples' default `10` (reliable, volatile, keep last 10)
-cannot get every message of a 1 kHz topic here. Causes, measured (docs/consuming.md,
-"Rates and bursts"; run --rate 1.0, causal, --publish-rate 1000, composed; 2501 odometry
-and 2501 accel messages; a 2-core machine, Fast DDS 2.14 of the Jazzy wheels;
-bench/probe_live.py): (1) a volatile reader gets only what is published after it has
-matched, and discovery took 3.5 s in 2 of 3 runs, when 2110-2388 messages had gone out
-(now: `run --wait-for-subscribers /rollover/odometry --wait-for-subscribers
-/rollover/accel`); (2) the graph held its stream for 5 s for a subscriber that never
-reports progress, then released the backlog at once (fixed); (3) keep last 10 is 10 ms
-of the stream, and this node (about 470 us of CPU per odometry/accel pair: rclpy's
-executor and deserialisation, half a core at 1 kHz) pauses longer than that between
-callbacks on a loaded machine. With (1) and (2) fixed and the graph waiting for it, `10`
-still received 684, 1417, 1577, 2116 and 936 of 2501 in 5 runs (load 1.7-2.9); volatile
-keep last 4000 (`QoSProfile(depth=4000)`, started before the graph, which waits for it)
-all 2501 in 5 of 5 runs (load 2.5-3.2, and in test/test_occupant_probe.py); the data QoS
-below all 2501 (its test) and needs no waiting: it also gets what was published before
-it matched. With the graph's CPU cut later (`run --layout single`: no player process, no
-DDS for the input), `10` received 2449-2490 of 2501 in 5 runs (load 1.1-1.4), the rest
-lost mostly among its first, slow callbacks.
+does not get every message of a 1 kHz topic on a small machine. Keep last 10 is 10 ms of
+the stream; measured here (2 cores, Fast DDS 2.14 of the Jazzy wheels, run --rate 1.0,
+causal, --publish-rate 1000, 2501 odometry and 2501 accel messages, the graph waiting for
+this node: run --wait-for-subscribers /rollover/odometry --wait-for-subscribers
+/rollover/accel; bench/probe_live.py; docs/consuming.md "Rates and bursts"), `10` got
+2359-2470 of 2501 in 5 runs (single layout; 2398-2490 in 8 runs before), and a node
+that only counts (raw, no work) 2452-2476 in 5. Such a reader loses the oldest messages
+whenever more than 10 come before it takes one: after a 13-30 ms tick of the pipeline
+(up to 15 per topic are then sent at once), and when messages reach it 6-23 ms after
+they were published while its process is idle (reliable or best effort, shared memory or
+UDP; a plain rclpy publisher of six 1 kHz topics, no graph code, shows the same: up to
+9 ms, 5 of 3000 lost). Volatile keep last 4000 (`QoSProfile(depth=4000)`, with the graph
+waiting for it) and the data QoS below got all 2501 in every run
+(test/test_occupant_probe.py); the data QoS needs no waiting: it also gets what was
+published before it matched.
 """
-import numpy as np
 import rclpy
 from geometry_msgs.msg import AccelStamped
 from nav_msgs.msg import Odometry
@@ -48,22 +46,30 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
 
 
-def rotation_matrix(x, y, z, w):
-    """M(q): body (base_link) components -> world components, for q = (x, y, z, w)."""
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+def cross(a, b):
+    """a x b of 3-tuples."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-def head_acceleration(m, w, a_cg, alpha_world, r):
+def rotate(q, v):
+    """M(q) v for q = (x, y, z, w): v + w t + u x t, t = 2 u x v, u = (x, y, z)."""
+    u, w = q[:3], q[3]
+    t = cross(u, v)
+    t = (2 * t[0], 2 * t[1], 2 * t[2])
+    c = cross(u, t)
+    return (v[0] + w * t[0] + c[0], v[1] + w * t[1] + c[1], v[2] + w * t[2] + c[2])
+
+
+def head_acceleration(q, w, a_cg, alpha_world, r):
     """a_P = a_CG + M (alpha x r + w x (w x r)), alpha = M^T alpha_world (world, m/s^2)."""
-    alpha = m.T @ alpha_world
-    return a_cg + m @ (np.cross(alpha, r) + np.cross(w, np.cross(w, r)))
+    alpha = rotate((-q[0], -q[1], -q[2], q[3]), alpha_world)      # M^T: the conjugate
+    a, b = cross(alpha, r), cross(w, cross(w, r))
+    rel = rotate(q, (a[0] + b[0], a[1] + b[1], a[2] + b[2]))
+    return (a_cg[0] + rel[0], a_cg[1] + rel[1], a_cg[2] + rel[2])
 
 
 def vector(v):
-    return np.array([v.x, v.y, v.z])
+    return (v.x, v.y, v.z)
 
 
 class OccupantProbe(Node):
@@ -71,12 +77,12 @@ class OccupantProbe(Node):
     def __init__(self):
         super().__init__('occupant_probe')
         self.declare_parameter('head_position_base', [0.0, 0.35, 0.6])
-        self.r = np.array(self.get_parameter('head_position_base').value, dtype=float)
+        self.r = tuple(float(v) for v in self.get_parameter('head_position_base').value)
         # the data QoS (reliable, transient-local, keep last 4000): the examples' default
         # `10` loses messages here (see QoS above); QoSProfile(depth=4000), volatile,
         # works if the graph waits for this node (run --wait-for-subscribers)
         qos = QoSProfile(depth=4000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.odometry = {}      # stamp -> (M, w)
+        self.odometry = {}      # stamp -> (q_world_base (x, y, z, w), w)
         self.accel = {}         # stamp -> (a_CG, angular acceleration), world
         self.received = {'odometry': 0, 'accel': 0}
         self.published = 0
@@ -85,14 +91,13 @@ class OccupantProbe(Node):
         self.create_subscription(AccelStamped, '/rollover/accel', self.on_accel, qos)
         self.create_timer(1.0, self.report)
         self.last_report = None
-        self.get_logger().info(f'head at {self.r.tolist()} m (base_link, from the CG) -> '
+        self.get_logger().info(f'head at {list(self.r)} m (base_link, from the CG) -> '
                                '/occupant/head/accel')
 
     def on_odometry(self, msg):
         self.received['odometry'] += 1
         o = msg.pose.pose.orientation
-        self.odometry[self.key(msg)] = (rotation_matrix(o.x, o.y, o.z, o.w),
-                                        vector(msg.twist.twist.angular))
+        self.odometry[self.key(msg)] = ((o.x, o.y, o.z, o.w), vector(msg.twist.twist.angular))
         self.pair(msg)
 
     def on_accel(self, msg):
@@ -108,7 +113,7 @@ class OccupantProbe(Node):
         key = self.key(msg)
         if key not in self.odometry or key not in self.accel:
             return
-        (m, w), (a_cg, alpha_world) = self.odometry.pop(key), self.accel.pop(key)
+        (q, w), (a_cg, alpha_world) = self.odometry.pop(key), self.accel.pop(key)
         for older in [k for k in self.odometry if k < key]:   # their partner was lost
             del self.odometry[older]
         for older in [k for k in self.accel if k < key]:
@@ -116,10 +121,9 @@ class OccupantProbe(Node):
         out = AccelStamped()
         out.header.stamp = msg.header.stamp
         out.header.frame_id = 'world'
-        a = head_acceleration(m, w, a_cg, alpha_world, self.r)
-        out.accel.linear.x, out.accel.linear.y, out.accel.linear.z = (float(v) for v in a)
-        out.accel.angular.x, out.accel.angular.y, out.accel.angular.z = (
-            float(v) for v in alpha_world)
+        out.accel.linear.x, out.accel.linear.y, out.accel.linear.z = head_acceleration(
+            q, w, a_cg, alpha_world, self.r)
+        out.accel.angular.x, out.accel.angular.y, out.accel.angular.z = alpha_world
         self.publisher.publish(out)
         self.published += 1
 

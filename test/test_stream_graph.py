@@ -222,6 +222,53 @@ def test_a_node_that_crashes_prints_the_traceback_and_exits_1():
     assert proc.stderr.strip().splitlines()[-1] == 'crashing: error: crashed (see traceback above)'
 
 
+HANGING_NODE = """
+import ctypes, sys, time
+from rollover_kinematics.nodes.node_main import run_main
+HOW = sys.argv.pop(1)
+from rollover_kinematics.nodes.stream_node import StreamNode
+
+class Hanging(StreamNode):
+    def __init__(self):
+        super().__init__('hanging', [])
+        self.start_timer(0.01, self.tick)
+
+    def tick(self):
+        self.refuse('/imu/data_raw: bad input')
+        self.stop()
+
+    def destroy_node(self):          # the middleware's teardown, stuck
+        if HOW == 'gil':
+            ctypes.PyDLL(None).sleep(600)      # in C, the GIL held
+        time.sleep(600)
+
+sys.exit(run_main('hanging', 'hangs on the way out', [], lambda: [Hanging()]))
+"""
+
+
+@pytest.mark.parametrize('how', ['released', 'gil'])
+def test_a_node_stuck_on_the_way_out_exits_with_its_status_and_where_it_hung(how):
+    """node_main._guard_exit: a node whose output is complete but whose teardown hangs
+    (destroy_node here) exits after EXIT_GUARD_S with its own status and one-line reason
+    last, the stacks of its threads printed; with the GIL held in the stuck call, after
+    EXIT_DUMP_S with status 1 and the stacks. (Before: it waited until killed.)"""
+    from rollover_kinematics.nodes.node_main import EXIT_DUMP_S, EXIT_GUARD_S
+    t0 = time.monotonic()
+    proc = _node(['-c', HANGING_NODE, how], timeout=120)
+    took = time.monotonic() - t0
+    assert 'destroy_node' in proc.stderr, proc.stderr[-3000:]      # where it hung
+    if how == 'released':
+        assert proc.returncode == 2, proc.stderr[-3000:]
+        assert EXIT_GUARD_S <= took < EXIT_DUMP_S, took
+        assert f'stuck for {EXIT_GUARD_S:g} s on the way out' in proc.stderr, proc.stderr[-3000:]
+        assert proc.stderr.strip().splitlines()[-1] == \
+            'hanging: error: /imu/data_raw: bad input', proc.stderr[-3000:]
+    else:
+        assert proc.returncode == 1, proc.stderr[-3000:]
+        assert EXIT_DUMP_S <= took < EXIT_DUMP_S + 60, took
+        assert 'Timeout' in proc.stderr, proc.stderr[-3000:]      # faulthandler's dump
+
+
 @pytest.mark.parametrize('stop', [signal.SIGINT, signal.SIGTERM])
 def test_recorder_closes_a_complete_bag_on_sigint_and_sigterm(tmp_path, stop):
     from rollover_kinematics.graph.runner import child_env

@@ -20,6 +20,7 @@ import json
 import os
 import signal
 import sys
+import time
 import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -186,9 +187,11 @@ def _spin(prog: str, nodes: list, stopped: list[int], keep: list,
 
 def _close(prog: str, nodes: list, code: int,
            failures: Sequence[tuple[int, str]] = ()) -> int:
-    """Close (summary, trace) and destroy `nodes`; the worst exit code among them and
-    `code`. A non-zero status ends with one line: the RolloverError that ended the spin
-    (`failures`), else the node's reason (`reason`)."""
+    """Close (summary, trace, recording) and destroy `nodes`; the worst exit code among
+    them and `code`. A non-zero status ends with one line: the RolloverError that ended
+    the spin (`failures`), else the node's reason (`reason`). Once they are closed the
+    output is complete: it goes where `run` says (if `run` is gone) and the rest of the
+    way out is guarded (`_guard_exit`)."""
     reasons = list(failures)
     for node in reversed(nodes):
         try:
@@ -200,16 +203,58 @@ def _close(prog: str, nodes: list, code: int,
         reason = getattr(node, 'reason', lambda: None)()
         if node.exit_code and reason:
             reasons.append((node.exit_code, reason))
+    line = None
+    if reasons:                  # bad input first, then the first node's reason
+        worst = max(status for status, _ in reasons)
+        text = next(reason for status, reason in reasons if status == worst)
+        line = f'{prog}: error: {text}'
+    move_orphaned_output()
+    _guard_exit(prog, code, line)
     for node in nodes:
         try:
             node.destroy_node()
         except Exception:  # noqa: BLE001, S110 - on the way out: nothing left to do about it
             pass
-    if reasons:                  # bad input first, then the first node's reason
-        worst = max(status for status, _ in reasons)
-        text = next(reason for status, reason in reasons if status == worst)
-        print(f'{prog}: error: {text}', file=sys.stderr, flush=True)
+    if line is not None:
+        print(line, file=sys.stderr, flush=True)
     return code
+
+
+EXIT_GUARD_S = 5.0       # the teardown after the nodes' close (DDS entities, rclpy, exit)
+EXIT_DUMP_S = 15.0       # ... stuck with the GIL held: tracebacks, exit status 1
+
+
+def _guard_exit(prog: str, code: int, line: str | None) -> None:
+    """Bound the way out once the nodes are closed. The middleware's teardown (destroying
+    the DDS entities, rclpy's shutdown, the interpreter's exit) has hung in a loaded test
+    suite: a finished imu_pipeline, its summaries printed, did not exit for 18 s until
+    `run` killed it (and a SIGKILLed run's recorder did not move its bag). After
+    EXIT_GUARD_S a daemon thread prints where the process is stuck (every thread's
+    stack), then `line` again (the node's one-line reason stays the last line), and ends
+    the process with `code`; if it cannot run (the GIL held in the stuck call),
+    faulthandler prints the stacks after EXIT_DUMP_S and exits with 1."""
+    import faulthandler
+    import threading
+
+    def guard() -> None:
+        time.sleep(EXIT_GUARD_S)
+        try:
+            print(f'[WARN] {prog}: stuck for {EXIT_GUARD_S:g} s on the way out, after its '
+                  f'output was complete: exiting with status {code}; where it was:',
+                  file=sys.stderr, flush=True)
+            faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+            if line is not None:
+                print(line, file=sys.stderr, flush=True)
+            sys.stdout.flush()
+        except (OSError, ValueError):  # run's pipe gone: nothing to tell it
+            pass
+        os._exit(code)
+
+    threading.Thread(target=guard, name='exit-guard', daemon=True).start()
+    try:
+        faulthandler.dump_traceback_later(EXIT_DUMP_S, exit=True, file=sys.stderr)
+    except (OSError, ValueError, RuntimeError):  # no usable stderr (detached): no dump
+        pass
 
 
 def run_main(prog: str, description: str, specs: Sequence[Param],

@@ -6,7 +6,9 @@ missing file; rclpy's ParameterException: a parameter of the wrong type; a param
 that rcl or io.params refuses), refused its data (StreamNode.refuse), or a RolloverError
 raised while spinning (a damaged chunk met mid-stream: its exit_status, no traceback).
 A non-zero status ends with one line `<prog>: error: <reason>` on stderr (`run` reports
-that line).
+that line). Once the nodes are closed (their output complete) the way out takes at most
+EXIT_GUARD_S: a teardown stuck longer is reported with every thread's stack and the
+process exits with its status all the same (`_guard_exit`).
 
 Started by `run` (PARENT_PID_VAR set), a node stops as on SIGTERM when `run` is gone:
 the kernel sends it SIGTERM (prctl PR_SET_PDEATHSIG), and the spin loop checks its parent

@@ -32,8 +32,8 @@ that only counts (raw, no work) 2452-2476 in 5. Such a reader loses the oldest m
 whenever more than 10 come before it takes one: after a 13-30 ms tick of the pipeline
 (up to 15 per topic are then sent at once), and when messages reach it 6-23 ms after
 they were published while its process is idle (reliable or best effort, shared memory or
-UDP; a plain rclpy publisher of six 1 kHz topics, no graph code, shows the same: up to
-9 ms, 5 of 3000 lost). Volatile keep last 4000 (`QoSProfile(depth=4000)`, with the graph
+UDP; a plain rclpy publisher of six 1 kHz topics, no graph code, shows smaller delays:
+up to 6-9.6 ms, 5 of 3000 lost in 1 of 4 runs). Volatile keep last 4000 (`QoSProfile(depth=4000)`, with the graph
 waiting for it) and the data QoS below got all 2501 in every run
 (test/test_occupant_probe.py); the data QoS needs no waiting: it also gets what was
 published before it matched.

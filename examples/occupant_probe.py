@@ -33,10 +33,10 @@ whenever more than 10 come before it takes one: after a 13-30 ms tick of the pip
 (up to 15 per topic are then sent at once), and when messages reach it 6-23 ms after
 they were published while its process is idle (reliable or best effort, shared memory or
 UDP; a plain rclpy publisher of six 1 kHz topics, no graph code, shows smaller delays:
-up to 6-9.6 ms, 5 of 3000 lost in 1 of 4 runs). Volatile keep last 4000 (`QoSProfile(depth=4000)`, with the graph
-waiting for it) and the data QoS below got all 2501 in every run
-(test/test_occupant_probe.py); the data QoS needs no waiting: it also gets what was
-published before it matched.
+up to 6-9.6 ms, 5 of 3000 lost in 1 of 4 runs). Volatile keep last 4000
+(`QoSProfile(depth=4000)`, with the graph waiting for it) and the data QoS below got all
+2501 in every run (test/test_occupant_probe.py); the data QoS needs no waiting: it also
+gets what was published before it matched.
 """
 import rclpy
 from geometry_msgs.msg import AccelStamped

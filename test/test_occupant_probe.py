@@ -82,7 +82,12 @@ def test_occupant_probe_gets_every_message_and_the_rigid_body_acceleration(tmp_p
         graph.start()
         graph.wait(TIMEOUT_S)
         t_graph = time.monotonic() - t0
-        wait_for(lambda: side.procs['listener'].poll() is not None, 120, 'the listener')
+        try:
+            wait_for(lambda: side.procs['listener'].poll() is not None, 120, 'the listener')
+        except pytest.fail.Exception:     # say what each had heard (a rare CI failure)
+            pytest.fail('the listener did not finish in 120 s; the last lines of ' + '\n'.join(
+                f'{name}:\n' + '\n'.join(tails[name][-12:])
+                for tails in (side.tails, graph.tails) for name in tails))
         side.procs['occupant_probe'].send_signal(signal.SIGINT)
         side.procs['occupant_probe'].wait(timeout=60)
         side.pumps['occupant_probe'].join(timeout=10)
@@ -159,9 +164,13 @@ def listen(path: str) -> int:
         durability=DurabilityPolicy.TRANSIENT_LOCAL))
     print('listening', flush=True)
     heard, last_new = 0, time.monotonic()
+    said = time.monotonic()
     try:
         while rclpy.ok():
             rclpy.spin_once(node, timeout_sec=0.05)
+            if time.monotonic() - said > 5.0:
+                said = time.monotonic()
+                print(f'listener: heard {len(rows)}, announced {announced}', flush=True)
             if len(rows) != heard:
                 heard, last_new = len(rows), time.monotonic()
             if announced and len(rows) >= announced.get('/rollover/odometry', 0):

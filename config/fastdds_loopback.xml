@@ -17,6 +17,11 @@
   * maxInitialPeersRange=32: unicast discovery probes the ports of participant ids 0..31
     on 127.0.0.1, so up to 32 processes on the same domain find each other (the default
     is 4, which breaks graphs of more than a few processes).
+  * leaseAnnouncement 0.5 s (default 3 s): a participant announces itself again every
+    0.5 s. A node started before the graph often found the graph's nodes only at their
+    first periodic announcement, 3 s after they started (their first five announcements
+    not answered): a 2.5 s graph was then gone before it was seen (test_occupant_probe's
+    transient-local probe got nothing in 4 of 8 runs; with 0.5 s, 10 of 10 got all).
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
@@ -48,6 +53,12 @@
         </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
         <builtin>
+          <discovery_config>   <!-- late joiners found within 0.5 s, not 3 s -->
+            <leaseAnnouncement>
+              <sec>0</sec>
+              <nanosec>500000000</nanosec>
+            </leaseAnnouncement>
+          </discovery_config>
           <metatrafficUnicastLocatorList>
             <locator>
               <udpv4>

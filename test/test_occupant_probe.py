@@ -86,7 +86,7 @@ def test_occupant_probe_gets_every_message_and_the_rigid_body_acceleration(tmp_p
             wait_for(lambda: side.procs['listener'].poll() is not None, 120, 'the listener')
         except pytest.fail.Exception:     # say what each had heard (a rare CI failure)
             pytest.fail('the listener did not finish in 120 s; the last lines of ' + '\n'.join(
-                f'{name}:\n' + '\n'.join(tails[name][-12:])
+                f'{name}:\n' + '\n'.join(list(tails[name])[-12:])
                 for tails in (side.tails, graph.tails) for name in tails))
         side.procs['occupant_probe'].send_signal(signal.SIGINT)
         side.procs['occupant_probe'].wait(timeout=60)

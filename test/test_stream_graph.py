@@ -252,9 +252,14 @@ def test_a_node_stuck_on_the_way_out_exits_with_its_status_and_where_it_hung(how
     (destroy_node here) exits after EXIT_GUARD_S with its own status and one-line reason
     last, the stacks of its threads printed; with the GIL held in the stuck call, after
     EXIT_DUMP_S with status 1 and the stacks. (Before: it waited until killed.)"""
+    from rollover_kinematics.graph.shm import SHM_DIR, remove_dead_shm
     from rollover_kinematics.nodes.node_main import EXIT_DUMP_S, EXIT_GUARD_S
+    before = set(os.listdir(SHM_DIR))
     t0 = time.monotonic()
-    proc = _node(['-c', HANGING_NODE, how], timeout=120)
+    try:
+        proc = _node(['-c', HANGING_NODE, how], timeout=120)
+    finally:            # exited without its DDS teardown: its segments are left behind
+        remove_dead_shm(set(os.listdir(SHM_DIR)) - before)
     took = time.monotonic() - t0
     assert 'destroy_node' in proc.stderr, proc.stderr[-3000:]      # where it hung
     if how == 'released':
@@ -267,6 +272,28 @@ def test_a_node_stuck_on_the_way_out_exits_with_its_status_and_where_it_hung(how
         assert proc.returncode == 1, proc.stderr[-3000:]
         assert EXIT_DUMP_S <= took < EXIT_DUMP_S + 60, took
         assert 'Timeout' in proc.stderr, proc.stderr[-3000:]      # faulthandler's dump
+        assert 'hanging: error: /imu/data_raw: bad input' in proc.stderr   # before it
+
+
+REFUSED_AT_START = """
+import atexit, sys, time
+from rollover_kinematics.errors import NodeError
+from rollover_kinematics.nodes.node_main import EXIT_GUARD_S, run_main
+
+def refuse():
+    atexit.register(time.sleep, EXIT_GUARD_S + 1)     # a slow way out after it
+    raise NodeError("parameter 'x' is bad")
+
+sys.exit(run_main('refusing', 'refuses to start', [], refuse))
+"""
+
+
+def test_a_node_refused_at_start_keeps_its_status_however_slow_its_way_out():
+    """No nodes were built: nothing to guard, so a slow exit is no reason to change the
+    status (the guard, armed with status 0 there, had turned the refusal into 0)."""
+    proc = _node(['-c', REFUSED_AT_START])
+    assert proc.returncode == 2, proc.stderr[-3000:]
+    assert proc.stderr.strip().splitlines()[-1] == "refusing: error: parameter 'x' is bad"
 
 
 @pytest.mark.parametrize('stop', [signal.SIGINT, signal.SIGTERM])

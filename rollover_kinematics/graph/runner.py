@@ -338,14 +338,11 @@ class Graph:
                 time.sleep(0.05)
         for thread in self.threads:
             thread.join(timeout=2.0)
-        killed = set()
-        for name, proc in self.procs.items():
-            code = proc.poll()
-            if code is not None and code < 0 and -code in (signal.SIGKILL, signal.SIGSEGV,
-                                                           signal.SIGABRT, signal.SIGBUS):
-                killed |= self.shm.get(name, set())
-        if killed and all(p.poll() is not None for p in self.procs.values()):
-            self.removed_shm += remove_dead_shm(killed)
+        # segments of nodes that could not remove their own: killed, crashed, or ended
+        # by node_main's exit guard; remove_dead_shm takes only those nobody uses
+        noted = set().union(*self.shm.values()) if self.shm else set()
+        if noted and all(p.poll() is not None for p in self.procs.values()):
+            self.removed_shm += remove_dead_shm(noted)
 
 
 def exit_text(code: int) -> str:

@@ -6,9 +6,10 @@ missing file; rclpy's ParameterException: a parameter of the wrong type; a param
 that rcl or io.params refuses), refused its data (StreamNode.refuse), or a RolloverError
 raised while spinning (a damaged chunk met mid-stream: its exit_status, no traceback).
 A non-zero status ends with one line `<prog>: error: <reason>` on stderr (`run` reports
-that line). Once the nodes are closed (their output complete) the way out takes at most
-EXIT_GUARD_S: a teardown stuck longer is reported with every thread's stack and the
-process exits with its status all the same (`_guard_exit`).
+that line). Once the nodes are closed (their output complete) the way out is bounded:
+a teardown stuck for EXIT_GUARD_S is reported with every thread's stack and the process
+exits with its status all the same, or with 1 after EXIT_DUMP_S if the stuck call holds
+the GIL (`_guard_exit`).
 
 Started by `run` (PARENT_PID_VAR set), a node stops as on SIGTERM when `run` is gone:
 the kernel sends it SIGTERM (prctl PR_SET_PDEATHSIG), and the spin loop checks its parent
@@ -211,7 +212,10 @@ def _close(prog: str, nodes: list, code: int,
         text = next(reason for status, reason in reasons if status == worst)
         line = f'{prog}: error: {text}'
     move_orphaned_output()
-    _guard_exit(prog, code, line)
+    if nodes:
+        if line is not None:     # now, too: a teardown stuck holding the GIL prints nothing
+            print(line, file=sys.stderr, flush=True)
+        _guard_exit(prog, code, line)
     for node in nodes:
         try:
             node.destroy_node()
@@ -233,8 +237,12 @@ def _guard_exit(prog: str, code: int, line: str | None) -> None:
     `run` killed it (and a SIGKILLed run's recorder did not move its bag). After
     EXIT_GUARD_S a daemon thread prints where the process is stuck (every thread's
     stack), then `line` again (the node's one-line reason stays the last line), and ends
-    the process with `code`; if it cannot run (the GIL held in the stuck call),
-    faulthandler prints the stacks after EXIT_DUMP_S and exits with 1."""
+    the process with `code`. rclpy's destroy_node holds the GIL through the DDS teardown
+    (the participant goes with the last node), so a hang there keeps that thread from
+    running: then faulthandler prints the stacks after EXIT_DUMP_S and exits with 1
+    (`line` was printed before the teardown). Neither covers the C++ destructors after
+    the interpreter's own shutdown. A process ended this way leaves its Fast DDS
+    segments in /dev/shm: `run` removes those nobody uses (graph/runner.py)."""
     import faulthandler
     import threading
 
@@ -250,6 +258,7 @@ def _guard_exit(prog: str, code: int, line: str | None) -> None:
             sys.stdout.flush()
         except (OSError, ValueError):  # run's pipe gone: nothing to tell it
             pass
+        move_orphaned_output()     # `run` may have died since
         os._exit(code)
 
     threading.Thread(target=guard, name='exit-guard', daemon=True).start()

@@ -86,10 +86,12 @@ def test_profile_discovery_is_unicast_on_loopback(profile_root):
     assert not tags & {'udpv6', 'tcpv4', 'tcpv6', 'wan_addr'}
 
 
-def test_profile_announces_its_participants_every_half_second(profile_root):
+@pytest.mark.parametrize('name', ['fastdds_loopback.xml', 'fastdds_veth_unicast.xml'])
+def test_profile_announces_its_participants_every_half_second(name):
     """Late joiners are found within 0.5 s (Fast DDS's default period is 3 s; see the
-    profile's comment): the participant's leaseAnnouncement."""
-    builtin = next(profile_root.iter(NS + 'participant')).find(f'{NS}rtps/{NS}builtin')
+    loopback profile's comment): the participant's leaseAnnouncement, in both profiles."""
+    root = ET.parse(ros_env.fastdds_profile_path().parent / name).getroot()
+    builtin = next(root.iter(NS + 'participant')).find(f'{NS}rtps/{NS}builtin')
     period = builtin.find(f'{NS}discovery_config/{NS}leaseAnnouncement')
     assert period is not None
     seconds = int(period.findtext(NS + 'sec')) + int(period.findtext(NS + 'nanosec')) / 1e9

@@ -42,7 +42,8 @@ def probe_main(argv=None) -> int:
     from rollover_kinematics.nodes.node_main import run_main
     from rollover_kinematics.nodes.node_params import Param
     from rollover_kinematics.nodes.qos import data_qos
-    from rollover_kinematics.nodes.stream_node import TICK_PERIOD_S, StreamNode
+    from rollover_kinematics.nodes.node_params import TICK_PERIOD_S
+    from rollover_kinematics.nodes.stream_node import StreamNode
     from rollover_kinematics.nodes.stream_stats import header_stamps
 
     specs = [Param('out', '', 'npz to write'),

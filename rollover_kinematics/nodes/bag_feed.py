@@ -44,8 +44,6 @@ class BagFeed:
     def __init__(self, bag: str | Path, topic: str, rate: float, offset_ns: int = 0,
                  ready: Callable[[], bool] = lambda: True) -> None:
         self.playback = open_playback(bag, [topic], offset_ns)
-        self.source = self.playback.source
-        self.bag = bag
         self.topic_name = topic
         self.rate = float(rate)
         self.ready = ready

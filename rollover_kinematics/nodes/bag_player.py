@@ -20,10 +20,10 @@ from rollover_kinematics.io.bag_source import Block
 from rollover_kinematics.io.outputs import IMU_RAW_TOPIC
 from rollover_kinematics.nodes.bag_feed import open_playback
 from rollover_kinematics.nodes.node_main import run_main
-from rollover_kinematics.nodes.node_params import Param
+from rollover_kinematics.nodes.node_params import TICK_PERIOD_S, Param
 from rollover_kinematics.nodes.publishing import raw_publish_fn
 from rollover_kinematics.nodes.qos import data_qos, max_in_flight
-from rollover_kinematics.nodes.stream_node import TICK_PERIOD_S, StreamNode
+from rollover_kinematics.nodes.stream_node import StreamNode
 from rollover_kinematics.nodes.stream_stats import StreamStats
 
 NAME = 'bag_player'
@@ -78,7 +78,7 @@ class BagPlayer(StreamNode):
         self.require_subscribers = bool(v['require_subscribers'])
         self.wait_for_nodes = [n.lstrip('/') for n in v['wait_for_nodes']]
         self.loop = bool(v['loop'])
-        loops = int(self.number('loops', 0)) if self.loop else 1
+        loops = int(self.number('loops', 0))           # Playback: 1 pass without loop
         offset_ns = int(round(self.number('start_offset_s', 0.0) * 1e9))
 
         self.playback = open_playback(bag, topics, offset_ns, self.loop, loops)

@@ -36,10 +36,9 @@ from rollover_kinematics.nodes.bag_feed import BagFeed
 from rollover_kinematics.nodes.handoff import ConditionedSink
 from rollover_kinematics.nodes.node_main import run_main
 from rollover_kinematics.nodes.node_params import (PROCESSING_PARAMS, Param,
-                                                  reconstruction_param_specs)
+                                                  reconstruction_param_specs, tick_period)
 from rollover_kinematics.nodes.publishing import Outbox, PolledSubscription, raw_publish_fn
 from rollover_kinematics.nodes.qos import data_qos, latched_qos, max_in_flight
-from rollover_kinematics.nodes import node_params
 from rollover_kinematics.nodes.stream_node import StreamNode
 from rollover_kinematics.nodes.stream_stats import Inbox, StreamStats
 from rollover_kinematics.nodes.subscriber_gate import SubscriberGate
@@ -95,7 +94,7 @@ class ImuConditioner(StreamNode):
         self.lag_s = self.number('filter_lag_s', 0.0)
         self.publish_rate_hz = self.number('publish_rate_hz', 0.0)
         self.batch_size = int(self.number('batch_size', 1))
-        self.tick_s = node_params.tick_period(self.values)
+        self.tick_s = tick_period(self.values)
         self.max_in_flight = max_in_flight(self)
         self.gap_limit_s = self.number('gap_limit_s', 0.0)
         self.check_end_condition(self.params, self.filter_mode)

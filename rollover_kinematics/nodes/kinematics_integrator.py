@@ -31,7 +31,7 @@ from rollover_kinematics.io import cdr, outputs
 from rollover_kinematics.io.recording import OutputSink
 from rollover_kinematics.nodes.node_main import run_main
 from rollover_kinematics.nodes.node_params import (PROCESSING_PARAMS, Param,
-                                                  reconstruction_param_specs)
+                                                  reconstruction_param_specs, tick_period)
 from rollover_kinematics.nodes.publishing import (
     Outbox,
     PolledSubscription,
@@ -39,7 +39,6 @@ from rollover_kinematics.nodes.publishing import (
     raw_publish_fn,
 )
 from rollover_kinematics.nodes.qos import data_qos, latched_qos, max_in_flight
-from rollover_kinematics.nodes import node_params
 from rollover_kinematics.nodes.stream_node import StreamNode
 from rollover_kinematics.nodes.stream_stats import Inbox, StreamStats
 from rollover_kinematics.nodes.subscriber_gate import SubscriberGate
@@ -84,7 +83,7 @@ class KinematicsIntegratorNode(StreamNode):
         self.check_end_condition(self.params, self.filter_mode)
         self.publish_rate_hz = self.number('publish_rate_hz', 0.0)
         self.batch_size = int(self.number('batch_size', 1))
-        self.tick_s = node_params.tick_period(self.values)
+        self.tick_s = tick_period(self.values)
         self.max_in_flight = max_in_flight(self)
         self.gap_limit_s = self.number('gap_limit_s', 0.0)
         self.direct = direct

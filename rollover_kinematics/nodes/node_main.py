@@ -212,17 +212,15 @@ def _close(prog: str, nodes: list, code: int,
         text = next(reason for status, reason in reasons if status == worst)
         line = f'{prog}: error: {text}'
     move_orphaned_output()
+    if line is not None:         # before the teardown: one stuck holding the GIL prints nothing
+        print(line, file=sys.stderr, flush=True)
     if nodes:
-        if line is not None:     # now, too: a teardown stuck holding the GIL prints nothing
-            print(line, file=sys.stderr, flush=True)
         _guard_exit(prog, code, line)
     for node in nodes:
         try:
             node.destroy_node()
         except Exception:  # noqa: BLE001, S110 - on the way out: nothing left to do about it
             pass
-    if line is not None:
-        print(line, file=sys.stderr, flush=True)
     return code
 
 

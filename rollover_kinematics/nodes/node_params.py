@@ -13,6 +13,8 @@ from typing import Any
 from rollover_kinematics.core.params import PARAM_DESCRIPTIONS, PARAM_NAMES, ReconstructionParams
 from rollover_kinematics.errors import NodeError, ParamError
 
+TICK_PERIOD_S = 0.002      # a stream node's tick unless tick_s says otherwise, s
+
 ROS_PARAMS = ('use_sim_time', 'start_type_description_service')   # rclpy's own
 
 
@@ -53,7 +55,7 @@ PROCESSING_PARAMS = [
                             'keep-last readers (0 = as fast as flow control allows; run '
                             'sets 1.5 x --rate when --rate > 0)'),
     Param('batch_size', 2000, 'take and process at most this many samples per tick'),
-    Param('tick_s', 0.002, 'take, process and publish every this many s (a longer tick '
+    Param('tick_s', TICK_PERIOD_S, 'take, process and publish every this many s (a longer tick '
                            'costs less CPU per sample and adds up to a tick of latency; '
                            'run --layout single sets 0.005 when live)'),
     Param('max_in_flight', 3000, 'at most this many output samples sent and not yet taken '

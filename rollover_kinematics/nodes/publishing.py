@@ -14,6 +14,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from rollover_kinematics.nodes.node_params import TICK_PERIOD_S
+
 
 def message_class(msgtype: str) -> type:
     """The rclpy message class of a ROS 2 type name such as 'nav_msgs/msg/Odometry'."""
@@ -89,7 +91,7 @@ class Outbox:
     """
 
     def __init__(self, fns: Sequence[Callable[[bytes], None]], pace: float = 0.0,
-                 clock: Callable[[], int] = time.monotonic_ns, tick_s: float = 0.002):
+                 clock: Callable[[], int] = time.monotonic_ns, tick_s: float = TICK_PERIOD_S):
         self.fns = list(fns)
         self.credit_ns = int(PACE_CREDIT_TICKS * tick_s * 1e9)   # after idle: 2 ticks
         self.queue: deque[tuple[list[np.ndarray], np.ndarray]] = deque()

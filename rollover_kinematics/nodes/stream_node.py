@@ -69,7 +69,6 @@ from rollover_kinematics.nodes.subscriber_gate import (
 EOS_TOPIC = '/rollover/end_of_stream'
 PROGRESS_TOPIC = '/rollover/progress'
 PROGRESS_PERIOD_S = 0.02
-TICK_PERIOD_S = 0.002
 FIRST_REPORT_S = 5.0         # a matched subscriber's first progress report is waited for this long
 SILENT_WARN_S = 5.0          # warn of a consumer that has taken nothing for this long
 CONSUMER_CHECK_S = 0.5       # how often the consumers' subscriptions are looked up

@@ -6,7 +6,7 @@ runs it: received / published (the integrator's end-of-stream count) per run.
     python bench/probe_live.py [--runs 5] [--qos 10|be10|tl4000|v4000] [--pace 1.5]
                                [--seconds 2.5] [--layout composed|single|separate]
                                [--consumer probe|counter] [--executor default|events]
-                               [--no-wait]
+                               [--no-wait] [--ack] [--stall MS:EVERY]
 
 --qos: the probe's subscriptions: `10` (the examples' default: reliable, volatile, keep
 last 10), `be10` (best effort, keep last 10), `tl4000` (reliable, transient-local, keep
@@ -16,7 +16,9 @@ profile. The graph waits for the probe's two subscriptions (`run --wait-for-subs
 /rollover/odometry --wait-for-subscribers /rollover/accel`) unless --no-wait. --pace:
 the pipeline's live_pace (0 = off; `run` sets 1.5 at rate 1.0). --consumer counter: a
 node that only counts (raw subscriptions, no work). --executor events: the probe spun by
-rclpy's EventsExecutor instead of rclpy.spin. With PROBE_TRACE=FILE the consumer writes
+rclpy's EventsExecutor instead of rclpy.spin. --ack: the graph is held by the probe's
+stamped output (`run --ack-topic /occupant/head/accel`). --stall MS:EVERY: the probe
+sleeps MS ms after every EVERY messages. With PROBE_TRACE=FILE the consumer writes
 each message's topic, stamp, callback wall time and process CPU time to FILE (to set
 beside the nodes' traces, ROLLOVER_KINEMATICS_TRACE_DIR). Figures, never assertions; the
 machine's load is printed with them. Private ROS_DOMAIN_ID, loopback-only Fast DDS
@@ -39,6 +41,9 @@ sys.path.insert(0, str(REPO))
 PROBE = REPO / 'examples' / 'occupant_probe.py'
 PARAMS = REPO / 'config' / 'j2114_dolly.yaml'
 CONSUMER = 'probe'
+ACK = False
+STALL: str | None = None
+ACK_TOPIC = '/occupant/head/accel'
 EXECUTOR = 'default'
 
 
@@ -54,9 +59,10 @@ def qos_profile(name: str):
     return QoSProfile(depth=int(name.lstrip('tlv')), durability=durability)
 
 
-def as_probe(qos: str, executor: str = 'default') -> None:
+def as_probe(qos: str, executor: str = 'default', stall: str | None = None) -> None:
     """Run the example with its subscriptions' QoS replaced by `qos` (and, with executor
-    'events', rclpy.spin replaced by a spin in rclpy's EventsExecutor)."""
+    'events', rclpy.spin replaced by a spin in rclpy's EventsExecutor; with `stall`
+    'MS:EVERY', a callback that sleeps MS ms after every EVERY messages received)."""
     import rclpy.node
     if executor == 'events':
         from rclpy.experimental import EventsExecutor
@@ -73,8 +79,18 @@ def as_probe(qos: str, executor: str = 'default') -> None:
 
     trace = os.environ.get('PROBE_TRACE')
     arrivals: list = []
+    if stall:
+        stall_s, every = float(stall.split(':')[0]) / 1000, int(stall.split(':')[1])
+        received = [0]
 
     def create_subscription(self, msg_type, topic, callback, _qos, **kwargs):
+        if stall:
+            def stalling(msg, callback=callback):
+                received[0] += 1
+                if received[0] % every == 0:
+                    time.sleep(stall_s)
+                callback(msg)
+            return original(self, msg_type, topic, stalling, profile, **kwargs)
         if trace:
             key = topic.rsplit('/', 1)[-1]
 
@@ -143,13 +159,17 @@ WAIT_FOR = ['/rollover/odometry', '/rollover/accel']
 def one_run(bag: Path, work: Path, qos: str, pace: float,
             wait: bool = True, layout: str = 'composed') -> tuple[int, int, int, float]:
     """(odometry received, accel received, odometry published, graph s) of one live run."""
+    from rollover_kinematics.graph.downstream import Downstream
     from rollover_kinematics.graph.runner import Graph, child_env, graph_commands
     env = child_env()
     extra = {'imu_pipeline': ['-p', f'live_pace:={pace}']}
-    consumer = [sys.executable, __file__, f'--as-{CONSUMER}', qos, '--executor', EXECUTOR]
+    consumer = [sys.executable, __file__, f'--as-{CONSUMER}', qos, '--executor', EXECUTOR,
+                *(['--stall', STALL] if STALL else [])]
     side = Graph({'occupant_probe': consumer}, env, echo=False)
     graph = Graph(graph_commands(bag, work / 'rec', PARAMS, 1.0, 'causal', 1000.0, layout,
-                                 extra=extra, wait_for_subscribers=WAIT_FOR if wait else ()),
+                                 extra=extra, downstream=Downstream(
+                                     tuple(WAIT_FOR) if wait else (),
+                                     ack_topics=(ACK_TOPIC,) if ACK else ())),
                   env, echo=False, require_end=True)
     side.start()
     try:
@@ -162,7 +182,7 @@ def one_run(bag: Path, work: Path, qos: str, pace: float,
         graph.start()
         graph.wait(300)
         seconds = time.monotonic() - t0
-        log = '\n'.join(graph.tails['imu_pipeline'])
+        log = '\n'.join(graph.tails.get('imu_pipeline') or graph.tails['kinematics_integrator'])
         published = int(re.search(r'\[kinematics_integrator\]: end of stream .*? sent (\d+) on '
                                   r'each of', log).group(1))
         # the probe takes what is still queued: until its once-a-second report stays put
@@ -196,17 +216,25 @@ def main() -> int:
                         help='the example, or a node that only counts (raw, no work)')
     parser.add_argument('--executor', choices=('default', 'events'), default='default',
                         help="the probe's rclpy.spin as written, or in rclpy's EventsExecutor")
+    parser.add_argument('--ack', action='store_true',
+                        help='run --ack-topic /occupant/head/accel: the graph sends at most '
+                             '10 outputs past the last stamp the probe published')
+    parser.add_argument('--stall', metavar='MS:EVERY',
+                        help='the probe sleeps MS ms after every EVERY messages it receives '
+                             '(a consumer that falls behind now and then)')
     parser.add_argument('--as-probe', help=argparse.SUPPRESS)
     parser.add_argument('--as-counter', help=argparse.SUPPRESS)
     args, _ = parser.parse_known_args()
     if args.as_probe:
-        as_probe(args.as_probe, args.executor)
+        as_probe(args.as_probe, args.executor, args.stall)
         return 0
     if args.as_counter:
         as_counter(args.as_counter)
         return 0
-    global CONSUMER, EXECUTOR
-    CONSUMER, EXECUTOR = args.consumer, args.executor
+    global CONSUMER, EXECUTOR, ACK, STALL
+    CONSUMER, EXECUTOR, ACK, STALL = args.consumer, args.executor, args.ack, args.stall
+    if ACK and CONSUMER != 'probe':
+        parser.error('--ack needs --consumer probe (the counter publishes nothing)')
     from rollover_kinematics.commands.simulate import simulate_bag
     with tempfile.TemporaryDirectory(prefix='probe_live_') as tmp:
         tmp = Path(tmp)
@@ -220,6 +248,7 @@ def main() -> int:
                                                           args.layout)
             rows.append((odometry, accel, published))
             print(f'run {run + 1}: {args.layout}, {args.consumer}, qos {args.qos}, '
+                  f'{"ack, " if ACK else ""}'
                   f'{"no wait" if args.no_wait else "waited for"}, live_pace '
                   f'{args.pace:g}: received {odometry}/{published} odometry, '
                   f'{accel}/{published} accel '

@@ -1,9 +1,8 @@
 #!/usr/bin/env python3
 """occupant_probe: the acceleration of an occupant's head, from the rollover stream.
 
-A minimal downstream node, written the plain ros2/examples way (rclpy only). It
-subscribes, with the QoS the graph publishes with (reliable, transient-local, keep last
-4000; see "QoS" below), to
+A minimal downstream node, written the plain ros2/examples way (rclpy only, the default
+QoS `10`: reliable, volatile, keep last 10). It subscribes to
 
     /rollover/odometry  nav_msgs/Odometry: pose.orientation = q_world_base,
                         twist.angular = body rate w (rad/s, base_link)
@@ -16,34 +15,32 @@ pairs them by header stamp and publishes the rigid-body acceleration of the head
 
 (M = R(q_world_base), alpha = M^T angular acceleration, r = head_position_base: the head
 relative to the CG, m, base_link) on /occupant/head/accel (geometry_msgs/AccelStamped,
-frame world, the samples' stamp, angular = the angular acceleration, world; the same
-QoS). Once a second it logs how many messages it has received and published. The
-vectors are tuples and the rotation is the quaternion formula: about 5 us a pair
-(numpy's small-array calls took 80 us).
+frame world, the samples' stamp, angular = the angular acceleration, world). Once a
+second it logs how many messages it has received and published. The vectors are tuples
+and the rotation is the quaternion formula: about 5 us a pair (numpy's small-array calls
+took 80 us).
 
-QoS: the data QoS, because the examples' default `10` (reliable, volatile, keep last 10)
-does not get every message of a 1 kHz topic on a small machine. Keep last 10 is 10 ms of
-the stream; measured here (2 cores, Fast DDS 2.14 of the Jazzy wheels, run --rate 1.0,
-causal, --publish-rate 1000, 2501 odometry and 2501 accel messages, the graph waiting for
-this node: run --wait-for-subscribers /rollover/odometry --wait-for-subscribers
-/rollover/accel; bench/probe_live.py; docs/consuming.md "Rates and bursts"), `10` got
-2359-2470 of 2501 in 5 runs (single layout; 2398-2490 in 8 runs before), and a node
-that only counts (raw, no work) 2452-2476 in 5. Such a reader loses the oldest messages
-whenever more than 10 come before it takes one: after a 13-30 ms tick of the pipeline
-(up to 15 per topic are then sent at once), and when messages reach it 6-23 ms after
-they were published while its process is idle (reliable or best effort, shared memory or
-UDP; a plain rclpy publisher of six 1 kHz topics, no graph code, shows smaller delays:
-up to 6-9.6 ms, 5 of 3000 lost in 1 of 4 runs). Volatile keep last 4000
-(`QoSProfile(depth=4000)`, with the graph waiting for it) and the data QoS below got all
-2501 in every run (test/test_occupant_probe.py); the data QoS needs no waiting: it also
-gets what was published before it matched.
+Run the graph so that it neither starts before this node has matched nor outruns it:
+
+    rollover-kinematics run BAG -o OUT --rate 1.0 --filter-mode causal \
+        --publish-rate 1000 --wait-for-subscribers /rollover/odometry \
+        --wait-for-subscribers /rollover/accel --ack-topic /occupant/head/accel
+
+A volatile reader gets only what is published after it matched (--wait-for-subscribers),
+and keep last 10 holds 10 ms of a 1 kHz topic: on a small machine such a reader loses
+the oldest messages whenever it takes none for longer (after a long tick of the
+pipeline, a late wake-up; measured here: 2359-2470 of 2501, docs/consuming.md "Rates and
+bursts"). Its results are stamped with the samples' stamps, so they acknowledge them:
+with --ack-topic the graph sends at most 10 (--ack-window) outputs past the last stamp
+published here, and this node gets every message however late it runs
+(test/test_occupant_probe.py; the stream waits for it meanwhile). Without --ack-topic,
+subscribe with the graph's own QoS (reliable, transient-local, keep last 4000) instead.
 """
 import rclpy
 from geometry_msgs.msg import AccelStamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile
 
 
 def cross(a, b):
@@ -78,10 +75,7 @@ class OccupantProbe(Node):
         super().__init__('occupant_probe')
         self.declare_parameter('head_position_base', [0.0, 0.35, 0.6])
         self.r = tuple(float(v) for v in self.get_parameter('head_position_base').value)
-        # the data QoS (reliable, transient-local, keep last 4000): the examples' default
-        # `10` loses messages here (see QoS above); QoSProfile(depth=4000), volatile,
-        # works if the graph waits for this node (run --wait-for-subscribers)
-        qos = QoSProfile(depth=4000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        qos = 10     # run the graph with --ack-topic /occupant/head/accel (see above)
         self.odometry = {}      # stamp -> (q_world_base (x, y, z, w), w)
         self.accel = {}         # stamp -> (a_CG, angular acceleration), world
         self.received = {'odometry': 0, 'accel': 0}

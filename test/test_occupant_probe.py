@@ -1,8 +1,14 @@
-"""examples/occupant_probe.py, a plain downstream node (reliable, transient-local, keep
-last 4000, the graph's own QoS: the examples' default of 10 loses messages here, see its
-docstring and bench/probe_live.py; and volatile keep last 4000 with the graph waiting for
-it, wait_for_subscribers), beside the live graph: rate 1.0, causal filter,
-publish_rate_hz 1000, composed (the live output paced, live_pace 1.5, as `run` sets it).
+"""examples/occupant_probe.py, a plain downstream node, beside the live graph: rate 1.0,
+causal filter, publish_rate_hz 1000, composed (the live output paced, live_pace 1.5, as
+`run` sets it). As written (the ros2/examples default QoS `10`: reliable, volatile, keep
+last 10), with the graph started as its docstring says: waiting for its subscriptions
+(wait_for_subscribers) and held by its stamped results (ack_topics: at most 10 outputs
+past the last stamp it published; without, it got 2359-2470 of 2501 here,
+bench/probe_live.py). And with the graph's own QoS (reliable, transient-local, keep last
+4000: bench/probe_live.py --as-probe tl4000), which needs neither. And with `10` made to
+fall behind (it sleeps 30 ms after every 400 messages, bench/probe_live.py --stall): held
+by its acknowledgements it still gets every message; without (the control that shows the
+stalls bite) it loses hundreds.
 
 It must receive every message the integrator publishes (its count equals the integrator's
 end-of-stream count) and publish the head's acceleration by the rigid-body formula of
@@ -34,6 +40,7 @@ BENCH = REPO / 'bench' / 'probe_live.py'     # --as-probe QOS: the example with 
 HEAD = (0.0, 0.35, 0.6)
 OUTPUT = '/occupant/head/accel'
 TIMEOUT_S = 240
+STALL = '30:400'     # the stalling probe: 30 ms asleep after every 400 messages
 LIVE_LAG_S = 2.0     # normal: the bias window's 0.3 s, caught up at 1.5x; the stall was 3.5 s
 
 
@@ -44,15 +51,17 @@ def _last(lines, pattern: str):
 
 @pytest.mark.ros
 @pytest.mark.slow
-@pytest.mark.parametrize('qos', ['data', 'volatile'])
+@pytest.mark.parametrize('qos', ['default', 'data', 'stalling', 'stalling, no ack'])
 def test_occupant_probe_gets_every_message_and_the_rigid_body_acceleration(tmp_path, qos):
-    """qos 'data': the example as it is (transient-local). 'volatile': its subscriptions
-    given reliable, volatile, keep last 4000 (bench/probe_live.py --as-probe v4000), the
-    graph started with wait_for_subscribers on its two topics (run --wait-for-subscribers):
-    a volatile reader gets only what is published after its match."""
+    """qos 'default': the example as it is (`10`), the graph started with
+    --wait-for-subscribers on its two topics and --ack-topic on its output. 'data': its
+    subscriptions given the graph's QoS (bench/probe_live.py --as-probe tl4000), the graph
+    waiting for nothing. 'stalling': `10` with a 30 ms sleep after every 400 messages,
+    as 'default'; 'stalling, no ack': the same without --ack-topic, which must lose."""
     from rollover_kinematics.commands.simulate import simulate_bag
     from rollover_kinematics.core import quaternion as quat
     from rollover_kinematics.core.points import relative_acceleration_base
+    from rollover_kinematics.graph.downstream import Downstream
     from rollover_kinematics.graph.runner import Graph, child_env, graph_commands
     from rollover_kinematics.io import cdr, outputs
     from rollover_kinematics.io.bag import read_topic_raw
@@ -61,15 +70,18 @@ def test_occupant_probe_gets_every_message_and_the_rigid_body_acceleration(tmp_p
     simulate_bag(tmp_path / 'sim', 10000.0, 2.5, 'none', 0)
     env = child_env()
     heard = tmp_path / 'heard.npz'
-    probe = [str(PROBE)] if qos == 'data' else [str(BENCH), '--as-probe', 'v4000']
+    probe = {'default': [str(PROBE)], 'data': [str(BENCH), '--as-probe', 'tl4000']}.get(
+        qos, [str(BENCH), '--as-probe', '10', '--stall', STALL])
     side = Graph({
         'occupant_probe': [sys.executable, *probe, '--ros-args', '-p',
                            f'head_position_base:={list(HEAD)}'],
         'listener': [sys.executable, __file__, str(heard)]}, env, echo=False)
     trace = tmp_path / 'trace'
-    wait = [outputs.ODOMETRY_TOPIC, outputs.ACCEL_TOPIC] if qos == 'volatile' else []
+    wait = (outputs.ODOMETRY_TOPIC, outputs.ACCEL_TOPIC) if qos != 'data' else ()
+    downstream = Downstream(wait, ack_topics=(OUTPUT,) if qos in ('default', 'stalling')
+                            else ())
     graph = Graph(graph_commands(tmp_path / 'sim', tmp_path / 'rec', PARAMS, 1.0, 'causal',
-                                 1000.0, 'composed', wait_for_subscribers=wait),
+                                 1000.0, 'composed', downstream=downstream),
                   {**env, TRACE_ENV: str(trace)},
                   echo=False, require_end=True)
     side.start()
@@ -105,6 +117,9 @@ def test_occupant_probe_gets_every_message_and_the_rigid_body_acceleration(tmp_p
     print(f'\nprobe: received {odometry_n} odometry, {accel_n} accel, published {published}; '
           f'integrator announced {announced}; listener heard {len(data["rows"])}; graph '
           f'{t_graph:.1f} s')
+    if qos == 'stalling, no ack':      # keep last 10 overrun at each stall
+        assert odometry_n < announced[outputs.ODOMETRY_TOPIC] - 100
+        return
     assert odometry_n == announced[outputs.ODOMETRY_TOPIC] > 2000      # 2.5 s at 1 kHz
     assert accel_n == announced[outputs.ACCEL_TOPIC] == odometry_n
     assert published == odometry_n == len(data['rows'])
@@ -140,9 +155,10 @@ def test_occupant_probe_gets_every_message_and_the_rigid_body_acceleration(tmp_p
 
 
 def listen(path: str) -> int:
-    """Record /occupant/head/accel (raw CDR) and the end-of-stream messages into `path`;
-    stop once every output the integrator announced has come, or when after its end of
-    stream nothing has come for 10 s."""
+    """Record /occupant/head/accel (raw CDR; volatile, as the probe publishes: 'listening'
+    once matched with it) and the end-of-stream messages into `path`; stop once every
+    output the integrator announced has come, or when after its end of stream nothing has
+    come for 10 s."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticStatus
     from geometry_msgs.msg import AccelStamped
@@ -152,9 +168,8 @@ def listen(path: str) -> int:
     node = rclpy.create_node('occupant_listener')
     rows: list[bytes] = []
     announced: dict[str, int] = {}
-    node.create_subscription(AccelStamped, OUTPUT, rows.append, QoSProfile(
-        depth=20000, reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL), raw=True)
+    output = node.create_subscription(AccelStamped, OUTPUT, rows.append, QoSProfile(
+        depth=20000, reliability=ReliabilityPolicy.RELIABLE), raw=True)
 
     def on_eos(msg) -> None:
         if msg.name.endswith('kinematics_integrator'):
@@ -162,6 +177,8 @@ def listen(path: str) -> int:
     node.create_subscription(DiagnosticStatus, '/rollover/end_of_stream', on_eos, QoSProfile(
         depth=100, reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    while rclpy.ok() and not output.get_publisher_count():
+        rclpy.spin_once(node, timeout_sec=0.05)
     print('listening', flush=True)
     heard, last_new = 0, time.monotonic()
     said = time.monotonic()

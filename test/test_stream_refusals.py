@@ -125,6 +125,12 @@ def test_run_refuses_bad_input_in_one_line_with_exit_2(bad, tmp_path, layout, ki
      '--wait-for-subscribers: /rollover/odom is not a topic the graph publishes'),
     (['--wait-for-subscribers', '/rollover/accel', '--wait-for-subscribers-timeout', '0'],
      '--wait-for-subscribers-timeout must be > 0 s'),
+    (['--ack-topic', 'occupant/head'], "--ack-topic: 'occupant/head' is not an absolute topic"),
+    (['--ack-topic', '/rollover/odometry'],
+     '--ack-topic: /rollover/odometry is a topic of the graph itself'),
+    (['--ack-topic', '/occupant/head', '--ack-window', '0'], '--ack-window must be >= 1'),
+    (['--ack-topic', '/occupant/head', '--wait-for-subscribers-timeout', '-1'],
+     '--wait-for-subscribers-timeout must be > 0 s'),
 ])
 def test_run_refuses_bad_arguments_before_starting(bad, tmp_path, args, reason):
     bags, params = bad
@@ -154,6 +160,26 @@ def test_run_waiting_for_subscribers_that_never_come_names_the_topic_with_exit_2
     assert last == (f'rollover-kinematics run: error: node {node} exited with status 2: '
                     f'/rollover/euler: {matched} of 2 subscriptions matched after 3 s '
                     '(wait_for_subscribers)'), last
+    assert 'playing' not in proc.stderr     # the player never started
+    _nothing_left(out)
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('layout', ['composed', 'single'])
+def test_run_waiting_for_an_ack_topic_nobody_publishes_names_it_with_exit_2(
+        bad, tmp_path, layout):
+    """--ack-topic: nobody publishes /occupant/head/accel, so the stream never starts
+    (nodes/ack_window.py); after the timeout one line names the topic, exit 2."""
+    bags, params = bad
+    out = tmp_path / 'out'
+    proc = _run(str(bags['one']), '-o', str(out), '--params', str(params), '--layout', layout,
+                '--ack-topic', '/occupant/head/accel', '--wait-for-subscribers-timeout', '3')
+    assert proc.returncode == 2, proc.stderr[-4000:]
+    assert 'Traceback' not in proc.stderr, proc.stderr[-4000:]
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last == ('rollover-kinematics run: error: node imu_pipeline exited with status 2: '
+                    '/occupant/head/accel: 0 of 1 publishers matched after 3 s (ack_topics, '
+                    'waited for wait_for_subscribers_s)'), last
     assert 'playing' not in proc.stderr     # the player never started
     _nothing_left(out)
 

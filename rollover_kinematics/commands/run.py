@@ -5,6 +5,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from rollover_kinematics.graph.downstream import WAIT_FOR_SUBSCRIBERS_S, Downstream
 from rollover_kinematics.graph.runner import LAYOUTS
 from rollover_kinematics.io.fsutil import check_output
 
@@ -40,9 +41,21 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         help='start the stream only once this output topic has N (1) '
                              'matched subscriptions, e.g. a downstream node with volatile '
                              'QoS started before the graph (repeat for more topics)')
-    parser.add_argument('--wait-for-subscribers-timeout', type=float, default=60.0,
-                        metavar='S', help='--wait-for-subscribers: fail (exit 2, naming the '
-                                          'topic) after this many s (default 60)')
+    parser.add_argument('--wait-for-subscribers-timeout', type=float,
+                        default=WAIT_FOR_SUBSCRIBERS_S, metavar='S',
+                        help='--wait-for-subscribers, --ack-topic: fail (exit 2, naming the '
+                             f'topic) after this many s (default {WAIT_FOR_SUBSCRIBERS_S:g})')
+    parser.add_argument('--ack-topic', action='append', default=[], metavar='TOPIC',
+                        help='a topic on which a downstream node publishes its results '
+                             "stamped with the outputs' stamps (header.stamp): each stamp "
+                             'acknowledges every output up to it, and at most --ack-window '
+                             'outputs are sent past the last acknowledged, so a consumer '
+                             'with the ros2/examples QoS (10) loses none; the stream starts '
+                             'once the topic has a publisher (repeat for more consumers)')
+    parser.add_argument('--ack-window', type=int, metavar='N',
+                        help="--ack-topic: at most N outputs sent past the last "
+                             "acknowledged (default 10; at most the consumer's history "
+                             'depth)')
     parser.add_argument('--live-pace', type=float, metavar='S',
                         help='live (--rate > 0): publish a backlog (the bias window\'s '
                              'results) at most S x real time, for shallow keep-last '
@@ -75,8 +88,9 @@ def run(args: argparse.Namespace) -> int:
                     args.publish_rate, args.layout, args.imu_topic, args.force,
                     args.timeout, echo=not args.quiet, domain_id=args.domain_id,
                     on_start=announce, foxglove=args.foxglove,
-                    wait_for_subscribers=args.wait_for_subscribers,
-                    wait_for_subscribers_s=args.wait_for_subscribers_timeout,
+                    downstream=Downstream(tuple(args.wait_for_subscribers),
+                                          args.wait_for_subscribers_timeout,
+                                          tuple(args.ack_topic), args.ack_window),
                     live_pace=args.live_pace)
     print(out)
     return 0

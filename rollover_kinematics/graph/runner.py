@@ -22,10 +22,10 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Sequence
 from pathlib import Path
 
 from rollover_kinematics.errors import RolloverError, RunError
+from rollover_kinematics.graph.downstream import NO_DOWNSTREAM, Downstream
 from rollover_kinematics.graph.ros_env import loopback_ros_env
 from rollover_kinematics.graph.shm import fastdds_shm_names, remove_dead_shm
 from rollover_kinematics.io import provenance
@@ -46,7 +46,6 @@ NODE_MODULES = {
 LIVE_PACE = 1.5           # live_pace = this x --rate (nodes/publishing.Outbox)
 SINGLE_LIVE_TICK_S = 0.005   # --layout single, live: the pipeline's tick_s
 PLAYER_WAIT_S = 60.0       # the player's wait for its subscribers and wait_for_nodes
-WAIT_FOR_SUBSCRIBERS_S = 60.0   # --wait-for-subscribers: how long the pipeline waits
 FOXGLOVE_WAIT_S = 30.0     # how long the stream waits for a Foxglove viewer to subscribe
 LAYOUTS = ('separate', 'composed', 'single')
 STOP_GRACE_S = 10.0
@@ -75,15 +74,15 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
                    python: str | None = None,
                    extra: dict[str, list[str]] | None = None,
                    foxglove: str | None = None,
-                   wait_for_subscribers: Sequence[str] = (),
-                   wait_for_subscribers_s: float = WAIT_FOR_SUBSCRIBERS_S,
+                   downstream: Downstream = NO_DOWNSTREAM,
                    live_pace: float | None = None) -> dict[str, list[str]]:
     """{node process name: argv} of the graph (player last); with `foxglove` ([HOST:]PORT)
     also foxglove_bridge, which the player waits for (and it for a viewer, at most
-    FOXGLOVE_WAIT_S). `wait_for_subscribers` ('TOPIC' or 'TOPIC=N'): the conditioner and
-    the integrator take no input (and the player, which waits for them, does not start)
-    until those of their output topics have 1 (N) matched subscriptions, at most
-    `wait_for_subscribers_s` (then they exit 2 naming the topic). `live_pace` (rate > 0):
+    FOXGLOVE_WAIT_S). `downstream` (graph/downstream.py): the conditioner and the
+    integrator take no input (and the player, which waits for them, does not start)
+    until those of their output topics have their matched subscriptions and the ack
+    topics a publisher, at most `downstream.wait_s` (then they exit 2 naming the topic);
+    the integrator is held by the ack topics' stamps. `live_pace` (rate > 0):
     the conditioner's and integrator's (None: LIVE_PACE x rate; 0: not paced)."""
     if layout not in LAYOUTS:
         raise RunError(f'--layout must be one of {", ".join(LAYOUTS)}', 2)
@@ -100,12 +99,12 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
     conditioner = [_p('imu_topic', imu_topic)]
     integrator = [_p('publish_rate_hz', float(publish_rate))]
     player_wait_s = PLAYER_WAIT_S
-    if wait_for_subscribers:
-        gate = [_p('wait_for_subscribers', list(wait_for_subscribers)),
-                _p('wait_for_subscribers_s', float(wait_for_subscribers_s))]
+    if downstream.waits:
+        gate = [_p(name, value) for name, value in downstream.gate_params()]
         conditioner += gate
         integrator += gate
-        player_wait_s = max(player_wait_s, float(wait_for_subscribers_s) + PLAYER_WAIT_S)
+        player_wait_s = max(player_wait_s, float(downstream.wait_s) + PLAYER_WAIT_S)
+    integrator += [_p(name, value) for name, value in downstream.ack_params()]
     pace = LIVE_PACE * float(rate) if live_pace is None else float(live_pace)
     if rate > 0 and pace > 0:   # live: backlogs (the bias window's results) spread over time
         conditioner.append(_p('live_pace', pace))
@@ -396,26 +395,6 @@ def foxglove_address(text: str) -> str:
     return f'{host or "127.0.0.1"}:{int(port)}'
 
 
-def check_wait_for(entries: Sequence[str], timeout_s: float, point_names=()) -> None:
-    """RunError (status 2) for a --wait-for-subscribers entry that is not TOPIC[=N] or
-    names a topic the graph does not publish on DDS, or a timeout that is not > 0."""
-    from rollover_kinematics.errors import ParamError
-    from rollover_kinematics.io import outputs
-    try:
-        wanted = outputs.subscriber_counts(entries)
-    except ParamError as error:
-        raise RunError(f'--{error}'.replace('wait_for_subscribers', 'wait-for-subscribers'),
-                       2) from None
-    live = [outputs.IMU_FILTERED_TOPIC] + [t.topic for t in outputs.output_topics(
-        outputs.INTEGRATOR, tuple(point_names))]
-    for topic in wanted:
-        if topic not in live:
-            raise RunError(f'--wait-for-subscribers: {topic} is not a topic the graph '
-                           f'publishes (those are {", ".join(live)})', 2)
-    if wanted and not timeout_s > 0:
-        raise RunError(f'--wait-for-subscribers-timeout must be > 0 s, got {timeout_s:g}', 2)
-
-
 def check_options(rate: float, publish_rate: float, timeout_s: float,
                   domain_id: int | None, foxglove: str | None = None,
                   live_pace: float | None = None) -> None:
@@ -441,8 +420,7 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
               overwrite: bool = False, timeout_s: float = 600.0, echo: bool = True,
               extra: dict[str, list[str]] | None = None, domain_id: int | None = None,
               on_start=None, foxglove: str | None = None,
-              wait_for_subscribers: Sequence[str] = (),
-              wait_for_subscribers_s: float = WAIT_FOR_SUBSCRIBERS_S,
+              downstream: Downstream = NO_DOWNSTREAM,
               live_pace: float | None = None) -> Path:
     """Run the graph from bag `source` to bag `out`; RunError if anything fails.
 
@@ -459,18 +437,16 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
     (default: a private one); `on_start(env)` is called with the nodes' environment
     before they start. `foxglove` ([HOST:]PORT): also serve the outputs live to Foxglove
     (foxglove_bridge); the stream starts when a viewer subscribes, or after FOXGLOVE_WAIT_S.
-    `wait_for_subscribers` ('TOPIC' or 'TOPIC=N', output topics published on DDS): the
-    stream starts only once each has 1 (N) matched subscriptions; after
-    `wait_for_subscribers_s` run fails with exit status 2 naming the topic (`live_pace`:
-    graph_commands')."""
+    `downstream` (graph/downstream.py): the stream starts only once the subscriptions and
+    ack topics' publishers it names are matched; after `downstream.wait_s` run fails with
+    exit status 2 naming the topic (`live_pace`: graph_commands')."""
     import json
     import shutil
     import tempfile
 
     source, out = Path(source), Path(out)
     check_options(rate, publish_rate, timeout_s, domain_id, foxglove, live_pace)
-    _check_run(source, out, params, imu_topic, overwrite, layout, wait_for_subscribers,
-               wait_for_subscribers_s)
+    _check_run(source, out, params, imu_topic, overwrite, layout, downstream)
     env = child_env(domain_id)
     staging: Path | None = None
     graph: Graph | None = None
@@ -484,9 +460,7 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
         aside = out.with_name(out.name + '.incomplete')
         commands = graph_commands(source, recorded, params, rate, filter_mode, publish_rate,
                                   layout, imu_topic, False, extra=extra, foxglove=foxglove,
-                                  wait_for_subscribers=wait_for_subscribers,
-                                  wait_for_subscribers_s=wait_for_subscribers_s,
-                                  live_pace=live_pace)
+                                  downstream=downstream, live_pace=live_pace)
         graph = Graph(commands, env, echo, require_end=True)
         # if `run` dies, the recorder itself moves its bag to OUT.incomplete (node_main)
         # (the recorder process, or imu_pipeline recording in its own process)
@@ -518,14 +492,13 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
 
 
 def _check_run(source: Path, out: Path, params: Path | None, imu_topic: str, overwrite: bool,
-               layout: str, wait_for_subscribers: Sequence[str],
-               wait_for_subscribers_s: float) -> None:
+               layout: str, downstream: Downstream) -> None:
     """run_graph's checks of its input, output, parameter file and options before anything
     starts: one line each, exit status 2."""
     check_input(source, imu_topic)
     check_output(out, (source, params), overwrite, not_a_bag_dir)   # OutputError, exit 2
     reconstruction, _ = load_params(params)   # checked here, one line naming file and key
-    check_wait_for(wait_for_subscribers, wait_for_subscribers_s, reconstruction.point_names)
+    downstream.check(reconstruction.point_names)
     if layout not in LAYOUTS:
         raise RunError(f'--layout must be one of {", ".join(LAYOUTS)}', 2)
 

@@ -45,6 +45,7 @@ NODE_PARAM_NAMES = frozenset({
     'exit_at_end', 'wait_for_nodes', 'causal_alignment', 'sample_rate_hz', 'record', 'log_time',
     'address', 'backlog_s', 'message_backlog_size', 'linger_s', 'wait_for_client_s',  # bridge
     'live_pace', 'wait_for_subscribers', 'play_rate', 'wait_for_nodes_s', 'tick_s', 'play_bag',
+    'ack_topics', 'ack_window',
 })
 
 

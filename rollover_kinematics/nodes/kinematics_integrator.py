@@ -29,6 +29,7 @@ from rollover_kinematics.core.rest import END_NOT_CHECKED, RestTail
 from rollover_kinematics.errors import NodeError, RolloverError
 from rollover_kinematics.io import cdr, outputs
 from rollover_kinematics.io.recording import OutputSink
+from rollover_kinematics.nodes.ack_window import AckWindow
 from rollover_kinematics.nodes.node_main import run_main
 from rollover_kinematics.nodes.node_params import (PROCESSING_PARAMS, Param,
                                                   reconstruction_param_specs, tick_period)
@@ -57,6 +58,15 @@ PARAMS = reconstruction_param_specs() + [
                                  'stamps of the first conditioned samples)'),
     Param('publish_rate_hz', 0.0, 'publish every k-th result, k = sample rate / this '
                                   '(0 = every sample, as when recording); CLI --publish-rate'),
+    Param('ack_topics', [], 'topics on which downstream nodes publish results stamped with '
+                            "the outputs' stamps (header.stamp): a stamp there acknowledges "
+                            'every output up to it, and at most ack_window outputs are sent '
+                            'past the last one acknowledged (nodes/ack_window.py); the node '
+                            'takes no input until each has a publisher; CLI --ack-topic',
+          'string_array'),
+    Param('ack_window', 10, 'ack_topics: outputs sent past the last acknowledged stamp, at '
+                            "most (no more than the consumers' history depth: the "
+                            'ros2/examples default is 10); CLI --ack-window'),
 ] + PROCESSING_PARAMS
 
 
@@ -96,6 +106,10 @@ class KinematicsIntegratorNode(StreamNode):
         for name in self.out_names:
             self.sent[name] = 0
         self.gate = SubscriberGate(self, self.pubs, self.values)
+        self.acks = AckWindow(self, self.values['ack_topics'] or [],
+                              int(self.number('ack_window', 1)))
+        self.gate.wait_for_publishers([t.name for t in self.acks.topics],
+                                      self.acks.publisher_count)
         self.in_name = 'direct hand-off'
         self.input: PolledSubscription | None = None
         if not direct:
@@ -115,6 +129,7 @@ class KinematicsIntegratorNode(StreamNode):
                                f'{", ".join(self.out_names)}')
 
     def new_stream(self) -> None:
+        self.acks.new_stream()
         self.q0: np.ndarray | None = None
         self.origin_ns: int | None = None
         self.core: KinematicsStream | None = None
@@ -293,8 +308,12 @@ class KinematicsIntegratorNode(StreamNode):
         if not self.outbox:
             return
         room = self.max_in_flight - self.max_in_flight_of(self.out_names)
+        if self.acks:
+            room = min(room, self.acks.room())
         times: list[int] | None = [] if self.tracing else None
         stamps = self.outbox.send(room, times)
+        if self.acks:
+            self.acks.sent(stamps)
         for name in self.out_names:
             self.sent[name] += len(stamps)
         self.tx_stats.update(stamps)
@@ -373,6 +392,7 @@ class KinematicsIntegratorNode(StreamNode):
     def destroy_node(self) -> None:
         if self.input is not None:
             self.input.destroy()
+        self.acks.destroy()
         super().destroy_node()
 
 

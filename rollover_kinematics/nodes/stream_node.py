@@ -19,7 +19,8 @@ it takes and sends, and speaks the graph's end-of-stream and flow-control protoc
   messages sent but not yet taken by the slowest consumer that reported to
   `max_in_flight`: the player waits, the conditioner/integrator stop taking input (and
   so stop reporting progress upstream). Backpressure therefore runs hop by hop up to
-  the player and nothing overflows a history (max_in_flight < DATA_DEPTH).
+  the player and nothing overflows a history (max_in_flight < DATA_DEPTH). (A consumer
+  can also be counted by its stamped results: the integrator's ack_topics, ack_window.py.)
   A consumer is waited for as long as it is alive, however slow: alive = its node still
   has a subscription matched on the topic (graph information; DDS drops a participant
   that misses its lease: 20 s with the Fast DDS defaults, for a stopped process as for a

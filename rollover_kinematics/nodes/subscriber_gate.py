@@ -1,4 +1,5 @@
-"""`SubscriberGate`: a node's stream waits until named output topics have their subscribers;
+"""`SubscriberGate`: a node's stream waits until named output topics have their subscribers
+(and the integrator's ack topics their publishers, nodes/ack_window.py);
 `SubscriberSeen`: which subscribers of a node's topics may still report progress.
 
 DDS delivers to a volatile reader (the ros2/examples default `10`: reliable, volatile,
@@ -17,7 +18,7 @@ get_subscription_count`: the writer's own view, not the graph's); after
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
 from rollover_kinematics.errors import NodeError
 from rollover_kinematics.io.outputs import subscriber_counts
@@ -77,12 +78,21 @@ class SubscriberGate:
     def __init__(self, node, publishers: Iterable, values) -> None:
         wanted = subscriber_counts(values.get('wait_for_subscribers') or [])
         resolved = {node.resolve_topic_name(topic): n for topic, n in wanted.items()}
-        self.waits = [(pub.topic_name, pub, resolved[pub.topic_name])
-                      for pub in publishers if pub.topic_name in resolved]
+        # (topic, count of matched endpoints, wanted, what is counted)
+        self.waits: list[tuple[str, Callable[[], int], int, str]] = [
+            (pub.topic_name, pub.get_subscription_count, resolved[pub.topic_name],
+             'subscriptions') for pub in publishers if pub.topic_name in resolved]
         self.timeout_s = float(values.get('wait_for_subscribers_s', 60.0))
         self.node = node
         self.t0 = time.monotonic()
         self.open = not self.waits
+
+    def wait_for_publishers(self, topics: Iterable[str], count: Callable[[str], int]) -> None:
+        """Wait also until each of `topics` has a matched publisher, `count(topic)` (the
+        integrator's ack topics, nodes/ack_window.py)."""
+        for topic in topics:
+            self.waits.append((topic, lambda topic=topic: count(topic), 1, 'publishers'))
+            self.open = False
 
     def add(self, other: SubscriberGate) -> None:
         """Wait for `other`'s topics too (imu_pipeline: the conditioner takes the input
@@ -96,16 +106,18 @@ class SubscriberGate:
         it once `wait_for_subscribers_s` have passed."""
         if self.open:
             return False
-        missing = [(topic, pub.get_subscription_count(), n) for topic, pub, n in self.waits]
+        missing = [(topic, count(), n, what) for topic, count, n, what in self.waits]
         missing = [m for m in missing if m[1] < m[2]]
         waited = time.monotonic() - self.t0
         if not missing:
             self.open = True
-            wanted = ', '.join(f'{topic} {n}' for topic, _, n in self.waits)
-            self.node.get_logger().info(f'subscribers matched after {waited:.2f} s: {wanted}')
+            wanted = ', '.join(f'{topic} {n} {what}' for topic, _, n, what in self.waits)
+            self.node.get_logger().info(f'matched after {waited:.2f} s: {wanted}')
             return False
         if waited >= self.timeout_s:
-            topic, have, n = missing[0]
-            raise NodeError(f'{topic}: {have} of {n} subscriptions matched after '
-                            f'{self.timeout_s:g} s (wait_for_subscribers)')
+            topic, have, n, what = missing[0]
+            why = 'wait_for_subscribers' if what == 'subscriptions' else \
+                'ack_topics, waited for wait_for_subscribers_s'
+            raise NodeError(f'{topic}: {have} of {n} {what} matched after '
+                            f'{self.timeout_s:g} s ({why})')
         return True

@@ -142,13 +142,14 @@ def test_run_refuses_bad_arguments_before_starting(bad, tmp_path, args, reason):
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize('layout, node, matched', [('composed', 'imu_pipeline', 0),
-                                                   ('separate', 'kinematics_integrator', 1)])
+@pytest.mark.parametrize('layout, node, matched, wanted', [
+    ('composed', 'imu_pipeline', 0, 2), ('separate', 'kinematics_integrator', 1, 3)])
 def test_run_waiting_for_subscribers_that_never_come_names_the_topic_with_exit_2(
-        bad, tmp_path, layout, node, matched):
-    """--wait-for-subscribers: /rollover/euler never gets 2 subscriptions (the separate
-    layout's recorder is 1), so the stream never starts; after the timeout one line names
-    the node and the topic, exit 2, nothing left."""
+        bad, tmp_path, layout, node, matched, wanted):
+    """--wait-for-subscribers: /rollover/euler never gets 2 subscriptions besides the
+    graph's own (the separate layout's recorder is 1 more, waited for too), so the stream
+    never starts; after the timeout one line names the node and the topic, exit 2,
+    nothing left."""
     bags, params = bad
     out = tmp_path / 'out'
     proc = _run(str(bags['one']), '-o', str(out), '--params', str(params), '--layout', layout,
@@ -158,7 +159,7 @@ def test_run_waiting_for_subscribers_that_never_come_names_the_topic_with_exit_2
     assert 'Traceback' not in proc.stderr, proc.stderr[-4000:]
     last = proc.stderr.strip().splitlines()[-1]
     assert last == (f'rollover-kinematics run: error: node {node} exited with status 2: '
-                    f'/rollover/euler: {matched} of 2 subscriptions matched after 3 s '
+                    f'/rollover/euler: {matched} of {wanted} subscriptions matched after 3 s '
                     '(wait_for_subscribers)'), last
     assert 'playing' not in proc.stderr     # the player never started
     _nothing_left(out)

@@ -4,6 +4,7 @@ parameters (nodes/subscriber_gate.py, nodes/ack_window.py)."""
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -59,13 +60,19 @@ class Downstream:
         if self.ack_window is not None and not self.ack_window >= 1:
             raise RunError(f'--ack-window must be >= 1, got {self.ack_window}', 2)
 
-    def gate_params(self) -> list[tuple[str, Any]]:
-        """The conditioner's and the integrator's SubscriberGate parameters."""
-        if not self.waits:
+    def gate_params(self, own: Mapping[str, int] | None = None) -> list[tuple[str, Any]]:
+        """The conditioner's and the integrator's SubscriberGate parameters; `own`: the
+        graph's own subscriptions per topic (the separate layout's integrator and
+        recorder), waited for too and added to what `wait_for_subscribers` asks (else
+        the recorder's subscription would count as the downstream node's)."""
+        wanted = dict(own or {})
+        for topic, n in outputs.subscriber_counts(self.wait_for_subscribers).items():
+            wanted[topic] = wanted.get(topic, 0) + n
+        if not (wanted or self.ack_topics):
             return []
         gate: list[tuple[str, Any]] = [('wait_for_subscribers_s', float(self.wait_s))]
-        if self.wait_for_subscribers:
-            gate.append(('wait_for_subscribers', list(self.wait_for_subscribers)))
+        if wanted:
+            gate.append(('wait_for_subscribers', [f'{t}={n}' for t, n in wanted.items()]))
         return gate
 
     def ack_params(self) -> list[tuple[str, Any]]:

@@ -22,6 +22,7 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Sequence
 from pathlib import Path
 
 from rollover_kinematics.errors import RolloverError, RunError
@@ -75,14 +76,16 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
                    extra: dict[str, list[str]] | None = None,
                    foxglove: str | None = None,
                    downstream: Downstream = NO_DOWNSTREAM,
-                   live_pace: float | None = None) -> dict[str, list[str]]:
+                   live_pace: float | None = None,
+                   point_names: Sequence[str] = ()) -> dict[str, list[str]]:
     """{node process name: argv} of the graph (player last); with `foxglove` ([HOST:]PORT)
     also foxglove_bridge, which the player waits for (and it for a viewer, at most
     FOXGLOVE_WAIT_S). `downstream` (graph/downstream.py): the conditioner and the
     integrator take no input (and the player, which waits for them, does not start)
     until those of their output topics have their matched subscriptions and the ack
     topics a publisher, at most `downstream.wait_s` (then they exit 2 naming the topic);
-    the integrator is held by the ack topics' stamps. `live_pace` (rate > 0):
+    the integrator is held by the ack topics' stamps; in the separate layout they also
+    wait for the graph's own subscriptions (`separate_subscriptions`). `live_pace` (rate > 0):
     the conditioner's and integrator's (None: LIVE_PACE x rate; 0: not paced)."""
     if layout not in LAYOUTS:
         raise RunError(f'--layout must be one of {", ".join(LAYOUTS)}', 2)
@@ -99,8 +102,12 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
     conditioner = [_p('imu_topic', imu_topic)]
     integrator = [_p('publish_rate_hz', float(publish_rate))]
     player_wait_s = PLAYER_WAIT_S
-    if downstream.waits:
-        gate = [_p(name, value) for name, value in downstream.gate_params()]
+    own = None
+    if layout == 'separate':    # (a recorder given other topics: only the integrator's)
+        custom = any(a.startswith('topics:=') for a in (extra or {}).get('bag_recorder', []))
+        own = separate_subscriptions(point_names, recorder=not custom)
+    gate = [_p(name, value) for name, value in downstream.gate_params(own)]
+    if gate:
         conditioner += gate
         integrator += gate
         player_wait_s = max(player_wait_s, float(downstream.wait_s) + PLAYER_WAIT_S)
@@ -145,6 +152,24 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
                                  _p('topics', [imu_topic]), _p('wait_for_nodes', wait_for),
                                  _p('wait_for_subscribers_s', player_wait_s))
     return commands
+
+
+def separate_subscriptions(point_names: Sequence[str] = (),
+                           recorder: bool = True) -> dict[str, int]:
+    """The separate layout's own subscriptions of the data topics: the integrator's of
+    /rollover/imu_filtered and (`recorder`) the recorder's of every recorded output
+    (`point_names`: the body points'). The conditioner and the integrator wait for them
+    before they take input: a subscription matched late gets only the last DATA_DEPTH
+    samples of a transient-local history (a loaded test suite once lost 483 of 10 001
+    that way, probably so)."""
+    from rollover_kinematics.io import outputs
+    own = {outputs.IMU_FILTERED_TOPIC: 1}
+    for topic in outputs.output_topics(None, tuple(point_names), recorded=True) \
+            if recorder else ():
+        if topic.row.publisher in (outputs.CONDITIONER, outputs.INTEGRATOR) and \
+                topic.topic not in outputs.LATCHED_TOPICS:
+            own[topic.topic] = own.get(topic.topic, 0) + 1
+    return own
 
 
 #: the error of a node that failed only because a consumer did (stream_node.downstream_problems)
@@ -446,7 +471,7 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
 
     source, out = Path(source), Path(out)
     check_options(rate, publish_rate, timeout_s, domain_id, foxglove, live_pace)
-    _check_run(source, out, params, imu_topic, overwrite, layout, downstream)
+    point_names = _check_run(source, out, params, imu_topic, overwrite, layout, downstream)
     env = child_env(domain_id)
     staging: Path | None = None
     graph: Graph | None = None
@@ -460,7 +485,8 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
         aside = out.with_name(out.name + '.incomplete')
         commands = graph_commands(source, recorded, params, rate, filter_mode, publish_rate,
                                   layout, imu_topic, False, extra=extra, foxglove=foxglove,
-                                  downstream=downstream, live_pace=live_pace)
+                                  downstream=downstream, live_pace=live_pace,
+                                  point_names=point_names)
         graph = Graph(commands, env, echo, require_end=True)
         # if `run` dies, the recorder itself moves its bag to OUT.incomplete (node_main)
         # (the recorder process, or imu_pipeline recording in its own process)
@@ -492,15 +518,16 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
 
 
 def _check_run(source: Path, out: Path, params: Path | None, imu_topic: str, overwrite: bool,
-               layout: str, downstream: Downstream) -> None:
+               layout: str, downstream: Downstream) -> tuple[str, ...]:
     """run_graph's checks of its input, output, parameter file and options before anything
-    starts: one line each, exit status 2."""
+    starts: one line each, exit status 2. Returns the parameters' body point names."""
     check_input(source, imu_topic)
     check_output(out, (source, params), overwrite, not_a_bag_dir)   # OutputError, exit 2
     reconstruction, _ = load_params(params)   # checked here, one line naming file and key
     downstream.check(reconstruction.point_names)
     if layout not in LAYOUTS:
         raise RunError(f'--layout must be one of {", ".join(LAYOUTS)}', 2)
+    return tuple(reconstruction.point_names)
 
 
 def _clean_up(staging: Path, out: Path, text: str, bad_input: bool) -> tuple[str, list[str]]:

@@ -169,8 +169,9 @@ class AckWindow:
                 continue
             self.messages.clear()
             if topic.sub.take(ACK_DEPTH, self.messages):
-                stamp = max(map(header_stamp_ns, self.messages))
-                if topic.acked is None or stamp > topic.acked:
+                stamps = [header_stamp_ns(m) for m in self.messages if len(m) >= 12]
+                stamp = max(stamps) if stamps else None
+                if stamp is not None and (topic.acked is None or stamp > topic.acked):
                     topic.acked, topic.t_ack = stamp, now
             covers = topic.covers()
             waiting = len(self.pending) if covers is None else \

@@ -37,8 +37,9 @@ from rollover_kinematics.nodes.handoff import ConditionedSink
 from rollover_kinematics.nodes.node_main import run_main
 from rollover_kinematics.nodes.node_params import (PROCESSING_PARAMS, Param,
                                                   reconstruction_param_specs, tick_period)
-from rollover_kinematics.nodes.publishing import Outbox, PolledSubscription, raw_publish_fn
-from rollover_kinematics.nodes.qos import data_qos, latched_qos, max_in_flight
+from rollover_kinematics.nodes.publishing import PolledSubscription
+from rollover_kinematics.nodes.qos import data_qos, latched_qos
+from rollover_kinematics.nodes.sending import Sender
 from rollover_kinematics.nodes.stream_node import StreamNode
 from rollover_kinematics.nodes.stream_stats import Inbox, StreamStats
 from rollover_kinematics.nodes.subscriber_gate import SubscriberGate
@@ -95,7 +96,6 @@ class ImuConditioner(StreamNode):
         self.publish_rate_hz = self.number('publish_rate_hz', 0.0)
         self.batch_size = int(self.number('batch_size', 1))
         self.tick_s = tick_period(self.values)
-        self.max_in_flight = max_in_flight(self)
         self.gap_limit_s = self.number('gap_limit_s', 0.0)
         self.check_end_condition(self.params, self.filter_mode)
         self.handoff: ConditionedSink | None = handoff
@@ -109,8 +109,7 @@ class ImuConditioner(StreamNode):
         self.taken[self.in_name] = 0
         self.pub = self.create_publisher(Imu, outputs.IMU_FILTERED_TOPIC, data_qos())
         self.out_name = self.pub.topic_name
-        self.outbox = Outbox([raw_publish_fn(self.pub)], pace=self.number('live_pace', 0.0),
-                             tick_s=self.tick_s)
+        self.output = Sender(self, [self.pub], self.tick_s)
         self.q0_pub = self.create_publisher(QuaternionStamped, outputs.INITIAL_ORIENTATION_TOPIC,
                                             latched_qos())
         self.q0_name = self.q0_pub.topic_name
@@ -118,7 +117,6 @@ class ImuConditioner(StreamNode):
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.quality_pub = self.create_publisher(DiagnosticArray, outputs.DATA_QUALITY_TOPIC,
                                                  latched_qos())
-        self.sent[self.out_name] = 0
         self.gate = SubscriberGate(self, [self.pub], self.values)
         self.streams = 0
         self.new_stream()
@@ -134,7 +132,7 @@ class ImuConditioner(StreamNode):
         self.decimate = 0   # 0: the sample rate is not known yet
         self.n_out = 0
         self.rx_stats = StreamStats('received', gap_limit_s=self.gap_limit_s)
-        self.tx_stats = StreamStats('sent')
+        self.output.new_stream()
         self.repair = StreamRepair(self.params.max_gap_s, self.in_name)
         self.problems_seen: list[str] = []
         self.bridged_ns = np.empty(0, np.int64)   # stamps of bridged samples not yet sent
@@ -149,13 +147,12 @@ class ImuConditioner(StreamNode):
 
     # ------------------------------------------------------------------ input
     def blocked(self) -> bool:
-        if self.waiting_for_subscribers() or self.outbox or \
-                self.max_in_flight_of([self.out_name]) > self.max_in_flight // 2:
+        if self.waiting_for_subscribers() or self.output.held():
             return True
         return self.handoff is not None and self.handoff.blocked()
 
     def _tick(self) -> None:
-        self._send()
+        self.output.send()
         if not self.blocked():
             self.inbox.fill(self.input, self.batch_size)
             if self.feed is not None and self.feed.ended and self.in_name not in self.eos_expected:
@@ -323,20 +320,7 @@ class ImuConditioner(StreamNode):
             is_input = is_input[sel]
         if len(out.stamps_ns) == 0:
             return
-        self.outbox.put([_encode(out, is_input).rows], out.stamps_ns)
-        self._send()
-
-    def _send(self) -> None:
-        """Publish what waits in the outbox, as far as flow control allows."""
-        if not self.outbox:
-            return
-        room = self.max_in_flight - self.max_in_flight_of([self.out_name])
-        times: list[int] | None = [] if self.tracing else None
-        stamps = self.outbox.send(room, times)
-        self.sent[self.out_name] += len(stamps)
-        self.tx_stats.update(stamps)
-        if times is not None:
-            self.trace.add('published', stamps, np.asarray(times, np.int64))
+        self.output.put([_encode(out, is_input).rows], out.stamps_ns)
 
     # ------------------------------------------------------------------ end of stream
     def _finish(self, state: str) -> None:
@@ -372,8 +356,8 @@ class ImuConditioner(StreamNode):
 
     def _end_when_sent(self) -> None:
         """End the stream once the outbox is empty (every sample published)."""
-        self._send()
-        if self.outbox or self.ending is None:
+        self.output.send()
+        if self.output or self.ending is None:
             return
         (problem, state), self.ending = self.ending, None
         counts = {self.out_name: self.sent[self.out_name], self.q0_name: int(self.q0_sent),
@@ -382,7 +366,7 @@ class ImuConditioner(StreamNode):
 
     def summary(self) -> str:
         return (f'{self.rx_stats.text()}{self.of_expected(self.in_name)} on {self.in_name}, '
-                f'{self.tx_stats.text()} on '
+                f'{self.output.stats.text()} on '
                 f'{self.out_name}, lost {sum(self.input_losses().values())}, '
                 f'cpu {self.cpu_s():.2f} s')
 

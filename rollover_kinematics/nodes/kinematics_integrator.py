@@ -33,13 +33,9 @@ from rollover_kinematics.nodes.ack_window import AckWindow
 from rollover_kinematics.nodes.node_main import run_main
 from rollover_kinematics.nodes.node_params import (PROCESSING_PARAMS, Param,
                                                   reconstruction_param_specs, tick_period)
-from rollover_kinematics.nodes.publishing import (
-    Outbox,
-    PolledSubscription,
-    message_class,
-    raw_publish_fn,
-)
-from rollover_kinematics.nodes.qos import data_qos, latched_qos, max_in_flight
+from rollover_kinematics.nodes.publishing import PolledSubscription, message_class
+from rollover_kinematics.nodes.qos import data_qos, latched_qos
+from rollover_kinematics.nodes.sending import Sender
 from rollover_kinematics.nodes.stream_node import StreamNode
 from rollover_kinematics.nodes.stream_stats import Inbox, StreamStats
 from rollover_kinematics.nodes.subscriber_gate import SubscriberGate
@@ -94,20 +90,16 @@ class KinematicsIntegratorNode(StreamNode):
         self.publish_rate_hz = self.number('publish_rate_hz', 0.0)
         self.batch_size = int(self.number('batch_size', 1))
         self.tick_s = tick_period(self.values)
-        self.max_in_flight = max_in_flight(self)
         self.gap_limit_s = self.number('gap_limit_s', 0.0)
         self.direct = direct
         self.recording: OutputSink | None = None     # imu_pipeline record:= (composed.py)
         self.pubs = [self.create_publisher(message_class(t.row.msgtype), t.topic, data_qos())
                      for t in outputs.output_topics(outputs.INTEGRATOR, self.params.point_names)]
         self.out_names = [p.topic_name for p in self.pubs]
-        self.outbox = Outbox([raw_publish_fn(p) for p in self.pubs],
-                             pace=self.number('live_pace', 0.0), tick_s=self.tick_s)
-        for name in self.out_names:
-            self.sent[name] = 0
-        self.gate = SubscriberGate(self, self.pubs, self.values)
         self.acks = AckWindow(self, self.values['ack_topics'] or [],
                               int(self.number('ack_window', 1)))
+        self.output = Sender(self, self.pubs, self.tick_s, self.acks)
+        self.gate = SubscriberGate(self, self.pubs, self.values)
         self.gate.wait_for_publishers([t.name for t in self.acks.topics],
                                       self.acks.publisher_count)
         self.in_name = 'direct hand-off'
@@ -129,7 +121,7 @@ class KinematicsIntegratorNode(StreamNode):
                                f'{", ".join(self.out_names)}')
 
     def new_stream(self) -> None:
-        self.acks.new_stream()
+        self.output.new_stream()
         self.q0: np.ndarray | None = None
         self.origin_ns: int | None = None
         self.core: KinematicsStream | None = None
@@ -139,7 +131,6 @@ class KinematicsIntegratorNode(StreamNode):
         self.decimate = 0   # 0: not known yet
         self.n_out = 0
         self.rx_stats = StreamStats('received', gap_limit_s=self.gap_limit_s)
-        self.tx_stats = StreamStats('sent')
         self.ended = False
         self.end_problem = False
         self.ending: tuple | None = None   # (problem, state): done, once all is published
@@ -204,11 +195,10 @@ class KinematicsIntegratorNode(StreamNode):
         """The outputs of wait_for_subscribers lack their subscribers, results wait to be
         published, or more than half `max_in_flight` output samples are not yet taken
         downstream."""
-        return self.waiting_for_subscribers() or bool(self.outbox) or \
-            self.max_in_flight_of(self.out_names) > self.max_in_flight // 2
+        return self.waiting_for_subscribers() or self.output.held()
 
     def _tick(self) -> None:
-        self._send()
+        self.output.send()
         if self.input is not None and not self.blocked():
             self.inbox.fill(self.input, self.batch_size)
         if self.inbox:
@@ -298,27 +288,8 @@ class KinematicsIntegratorNode(StreamNode):
         sel = rows[index % self.decimate == 0] if self.decimate > 1 else rows
         if sel.size == 0:
             return
-        self.outbox.put([np.ascontiguousarray(item.payloads.rows[sel]) for item in topics],
+        self.output.put([np.ascontiguousarray(item.payloads.rows[sel]) for item in topics],
                         topics[0].log_time_ns[sel])
-        self._send()
-
-    def _send(self) -> None:
-        """Publish what waits in the outbox, as far as flow control allows (the first
-        topic, odometry, is traced)."""
-        if not self.outbox:
-            return
-        room = self.max_in_flight - self.max_in_flight_of(self.out_names)
-        if self.acks:
-            room = min(room, self.acks.room())
-        times: list[int] | None = [] if self.tracing else None
-        stamps = self.outbox.send(room, times)
-        if self.acks:
-            self.acks.sent(stamps)
-        for name in self.out_names:
-            self.sent[name] += len(stamps)
-        self.tx_stats.update(stamps)
-        if times is not None:
-            self.trace.add('published', stamps, np.asarray(times, np.int64))
 
     # ------------------------------------------------------------------ end of stream
     def _finish(self, state: str) -> None:
@@ -356,8 +327,8 @@ class KinematicsIntegratorNode(StreamNode):
     def _end_when_sent(self) -> None:
         """End the stream once the outbox is empty (every result published); the
         recording (imu_pipeline record:=) is complete then."""
-        self._send()
-        if self.outbox or self.ending is None:
+        self.output.send()
+        if self.output or self.ending is None:
             return
         (problem, state), self.ending = self.ending, None
         problem = self._close_recording() or problem
@@ -376,7 +347,7 @@ class KinematicsIntegratorNode(StreamNode):
 
     def summary(self) -> str:
         return (f'{self.rx_stats.text()}{self.of_expected(self.in_name)} on {self.in_name}, '
-                f'{self.tx_stats.text()} on each '
+                f'{self.output.stats.text()} on each '
                 f'of {len(self.out_names)} topics (every {max(self.decimate, 1)}.), lost '
                 f'{sum(self.input_losses().values())}, cpu {self.cpu_s():.2f} s')
 

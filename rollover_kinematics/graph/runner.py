@@ -108,17 +108,10 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
         own = separate_subscriptions(point_names, recorder=not custom)
     gate = [_p(name, value) for name, value in downstream.gate_params(own)]
     if gate:
-        conditioner += gate
-        integrator += gate
         player_wait_s = max(player_wait_s, float(downstream.wait_s) + PLAYER_WAIT_S)
     integrator += [_p(name, value) for name, value in downstream.ack_params()]
-    pace = LIVE_PACE * float(rate) if live_pace is None else float(live_pace)
-    if rate > 0 and pace > 0:   # live: backlogs (the bias window's results) spread over time
-        conditioner.append(_p('live_pace', pace))
-        integrator.append(_p('live_pace', pace))
-    if filter_mode:
-        conditioner.append(_p('filter_mode', filter_mode))
-        integrator.append(_p('filter_mode', filter_mode))   # it aligns the causal delays
+    for params_ in (conditioner, integrator):
+        params_ += gate + _stream_params(rate, filter_mode, live_pace)
     # a replay: the recorded log times are the header stamps (io/recording.py)
     recording = [_p('overwrite', overwrite), _p('log_time', 'header')]
     commands: dict[str, list[str]] = {}
@@ -152,6 +145,20 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
                                  _p('topics', [imu_topic]), _p('wait_for_nodes', wait_for),
                                  _p('wait_for_subscribers_s', player_wait_s))
     return commands
+
+
+def _stream_params(rate: float, filter_mode: str | None,
+                   live_pace: float | None) -> list[list[str]]:
+    """The conditioner's and the integrator's common parameters: live_pace (live: backlogs,
+    the bias window's results, spread over time) and filter_mode (the integrator aligns
+    the causal delays)."""
+    out = []
+    pace = LIVE_PACE * float(rate) if live_pace is None else float(live_pace)
+    if rate > 0 and pace > 0:
+        out.append(_p('live_pace', pace))
+    if filter_mode:
+        out.append(_p('filter_mode', filter_mode))
+    return out
 
 
 def separate_subscriptions(point_names: Sequence[str] = (),

@@ -1,5 +1,5 @@
 """Static checks run by `make test`: ruff (ruff.toml) on the package, tests, benches and
-examples; mypy ([mypy] in setup.cfg) on rollover_kinematics/core, io and errors.py."""
+examples; mypy ([mypy] in setup.cfg) on the whole package."""
 from __future__ import annotations
 
 import shutil
@@ -50,11 +50,10 @@ def _mypy(*args: str) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.slow
-def test_mypy_finds_nothing_in_core_and_io():
+def test_mypy_finds_nothing_in_the_package():
     proc = _mypy()       # the files= of setup.cfg's [mypy]
     assert proc.returncode == 0, proc.stdout[-6000:] + proc.stderr[-2000:]
-    assert 'rollover_kinematics/core' in _mypy_files() and 'rollover_kinematics/io' in \
-        _mypy_files()
+    assert _mypy_files() == 'rollover_kinematics'     # every layer, nodes and commands too
 
 
 def _mypy_files() -> str:

@@ -16,7 +16,7 @@ import argparse
 import dataclasses
 import sys
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -114,7 +114,8 @@ def reconstruct_bag(source: Path, out: Path, params_file: Path | None, imu_topic
                         quiet)
     progress.start()
     params, node_values = load_params(params_file)
-    params = dataclasses.replace(params, **{k: True for k, v in (allow or {}).items() if v})
+    allowed: dict[str, Any] = {k: True for k, v in (allow or {}).items() if v}
+    params = dataclasses.replace(params, **allowed)
     if node_values:
         print(f"note: {params_file}: {', '.join(sorted(node_values))} only affect the streaming "
               f'nodes; reconstruct ignores them', file=sys.stderr)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from typing import TextIO
 from pathlib import Path
 
 import numpy as np
@@ -79,7 +80,7 @@ def position(text: str) -> tuple[float, float, float]:
         values = ()
     if len(values) != 3:
         raise argparse.ArgumentTypeError(f'expected X,Y,Z in metres, got {text!r}')
-    return values  # type: ignore[return-value]
+    return values[0], values[1], values[2]
 
 
 def check_params_out(path: Path, overwrite: bool) -> None:
@@ -100,7 +101,9 @@ def write_params_file(path: Path, scenario_name: str, rate_hz: float, overwrite:
     (io/fsutil.atomic_text_file, as the export files)."""
     check_params_out(path, overwrite)
     text = scenario_parameters_yaml(make_scenario(scenario_name, rate_hz))
-    atomic_text_file(path, overwrite, lambda file: file.write(text))
+    def write(file: TextIO) -> None:
+        file.write(text)
+    atomic_text_file(path, overwrite, write)
 
 
 def run(args: argparse.Namespace) -> int:

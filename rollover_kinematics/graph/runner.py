@@ -229,6 +229,7 @@ class Graph:
 
     def _pump(self, name: str, proc: subprocess.Popen) -> None:
         log = (self.log_dir / f'{name}.log').open('w') if self.log_dir else None
+        assert proc.stdout is not None      # started with stdout=PIPE
         for raw in iter(proc.stdout.readline, b''):
             line = raw.decode(errors='replace').rstrip()
             self.tails[name].append(line)
@@ -376,8 +377,11 @@ class Graph:
             self.removed_shm += remove_dead_shm(noted)
 
 
-def exit_text(code: int) -> str:
-    """'exited with status 1' or 'was killed by SIGKILL (exit status -9)'."""
+def exit_text(code: int | None) -> str:
+    """'exited with status 1' or 'was killed by SIGKILL (exit status -9)' ('is still
+    running' for None)."""
+    if code is None:
+        return 'is still running'
     if code < 0:
         try:
             name = signal.Signals(-code).name
@@ -517,8 +521,10 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
                                     bad_input=getattr(error, 'exit_status', 1) == 2)
             if notes and isinstance(error, RunError):
                 error.args = (f"{text} ({'; '.join(notes)})",)
-            elif notes and isinstance(getattr(error, 'notes', None), list):
-                error.notes += notes
+            elif notes:
+                earlier = getattr(error, 'notes', None)    # e.g. commands/main.Interrupted
+                if isinstance(earlier, list):
+                    earlier.extend(notes)
         raise
     shutil.rmtree(staging, ignore_errors=True)
     return out

@@ -179,7 +179,7 @@ class BagPlayer(StreamNode):
         self._finish()
 
     def _publish(self, block: Block, start: int, stop: int) -> None:
-        now = time.time_ns()
+        now: int | np.ndarray = time.time_ns()     # ns: one for all, or each message's
         chunk = block.payloads[start:stop]
         if self.single and self.trace.path is not None:
             fn, times = self.fns[0], []
@@ -200,7 +200,7 @@ class BagPlayer(StreamNode):
         stamps = block.stamps[start:stop]
         self.stats.update(stamps)
         self.trace.add('sent', stamps, now)
-        if self.clock_pub is not None:
+        if self.clock_pub is not None and self._clock_msg is not None:
             self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = divmod(
                 int(stamps[-1]), 1_000_000_000)
             self.clock_pub.publish(self._clock_msg)

@@ -20,6 +20,7 @@ import math
 import sys
 import threading
 import time
+from typing import cast
 
 from rollover_kinematics.errors import NodeError
 from rollover_kinematics.io import outputs, visual
@@ -97,6 +98,7 @@ class FoxgloveBridge(StreamNode):
         self.subs = []
         for topic in topics:
             msgtype = outputs.msgtype_of(topic)
+            assert msgtype is not None        # default_topics: the package's own
             buf: list[bytes] = []
             sub = self.create_subscription(message_class(msgtype), topic, buf.append,
                                            data_qos(), raw=True)
@@ -126,7 +128,8 @@ class FoxgloveBridge(StreamNode):
         try:
             self.server = foxglove.start_server(
                 name=NAME, host=host, port=port, context=self.sdk_context,
-                server_listener=Listener(), message_backlog_size=size)
+                server_listener=cast(foxglove.ServerListener, Listener()),
+                message_backlog_size=size)
         except Exception as error:   # noqa: BLE001 - the SDK raises its own types
             raise NodeError(f'cannot serve on {host}:{port}: {error}') from None
         self.url = f'ws://{host}:{self.server.port}'

@@ -256,6 +256,7 @@ class ImuConditioner(StreamNode):
         if self.q0_sent or self.core.offsets is None:
             return
         q0 = np.asarray(self.core.offsets.q_world_base0, float)
+        assert self.origin_ns is not None     # set by the stream's first sample
         origin = int(self.origin_ns)   # the first sample's stamp: the integrator's t = 0
         block = cdr.encode_quaternion_stamped(np.array([origin]), outputs.WORLD_FRAME,
                                               quaternion=outputs.xyzw(q0)[None, :])
@@ -270,6 +271,7 @@ class ImuConditioner(StreamNode):
         """The bias window closed: its at-rest attitude check (core/rest.py), live on
         /diagnostics (WARN above rest_attitude_warn_deg) and in /rollover/data_quality."""
         p = self.params
+        assert self.core.offsets is not None  # called once the bias window has closed
         check = start_rest_attitude(self.core.offsets, p.gravity, p.bias_window_s,
                                     p.rest_attitude_warn_deg)
         self.rest_checks += (check,)

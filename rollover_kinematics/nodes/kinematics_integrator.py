@@ -164,6 +164,7 @@ class KinematicsIntegratorNode(StreamNode):
         samples that waited for it."""
         if self.core is not None or self.q0 is None or self.failed:
             return
+        assert self.origin_ns is not None     # set with q0 (accept_initial)
         filter_mode = self.filter_mode
         if filter_mode == 'causal' and self.rate_hz is None:
             stamps = np.concatenate([c.stamps_ns for c, _ in self.waiting]
@@ -260,8 +261,10 @@ class KinematicsIntegratorNode(StreamNode):
                                      / self.publish_rate_hz)))
             self.decimate = k
         self.is_input = np.concatenate([self.is_input, is_input])
+        core = self.core
+        assert core is not None               # called once the core exists
         try:
-            chunks = [self.core.push(conditioned)] + ([self.core.finish()] if final else [])
+            chunks = [core.push(conditioned)] + ([core.finish()] if final else [])
         except RolloverError as error:
             self._fail(f'cannot integrate {self.in_name}: {error}')
             return
@@ -316,13 +319,15 @@ class KinematicsIntegratorNode(StreamNode):
         ends at rest: logged (WARN above rest_attitude_warn_deg) and on /diagnostics."""
         from rollover_kinematics.io.diagnostics import rest_attitude_array_cdr
         p = self.params
-        check = self.tail.check(int(self.origin_ns), p.gravity, p.rest_attitude_warn_deg,
+        origin = self.origin_ns
+        assert origin is not None             # called once the core exists
+        check = self.tail.check(origin, p.gravity, p.rest_attitude_warn_deg,
                                 p.bias_window_s[1])
         if check is None:
             self.get_logger().info(END_NOT_CHECKED)
             return
         (self.get_logger().warning if check.warning else self.get_logger().info)(check.line())
-        self.diagnostics_pub.publish(rest_attitude_array_cdr(int(self.origin_ns), (check,)))
+        self.diagnostics_pub.publish(rest_attitude_array_cdr(origin, (check,)))
 
     def _end_when_sent(self) -> None:
         """End the stream once the outbox is empty (every result published); the

@@ -25,8 +25,8 @@ class StreamStats:
     def __init__(self, name: str, gap_factor: float = 1.5, gap_limit_s: float = 0.0):
         self.name = name
         self.count = 0
-        self.last = None
-        self.step_ns = None
+        self.last: int | None = None        # the latest stamp so far, ns
+        self.step_ns: int | None = None     # the median step of the first stamps, ns
         self.gap_limit_ns = int(gap_limit_s * 1e9) if gap_limit_s > 0 else None
         self.gap_factor = gap_factor
         self.gaps = 0
@@ -117,7 +117,8 @@ class Trace:
             return
         arrays = {k: np.concatenate(v, axis=1) for k, v in self.data.items()}
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez(self.path, **arrays)
+        savez: Any = np.savez     # (numpy's stub reads ** as its allow_pickle flag)
+        savez(self.path, **arrays)
 
 
 def decode_valid(decode: Callable, msgs: list) -> tuple[Any, list[tuple[int, BaseException]]]:

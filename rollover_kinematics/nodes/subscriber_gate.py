@@ -17,6 +17,7 @@ get_subscription_count`: the writer's own view, not the graph's); after
 """
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Iterable
 
@@ -91,7 +92,7 @@ class SubscriberGate:
         """Wait also until each of `topics` has a matched publisher, `count(topic)` (the
         integrator's ack topics, nodes/ack_window.py)."""
         for topic in topics:
-            self.waits.append((topic, lambda topic=topic: count(topic), 1, 'publishers'))
+            self.waits.append((topic, functools.partial(count, topic), 1, 'publishers'))
             self.open = False
 
     def add(self, other: SubscriberGate) -> None:

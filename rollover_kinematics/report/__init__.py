@@ -56,7 +56,7 @@ def read_quality(bag):
         except Exception as err:  # noqa: BLE001 - rosbags parses untrusted bytes
             raise ReportError(f'{bag} {DATA_QUALITY_TOPIC}: cannot decode a '
                               f'{DIAGNOSTIC_ARRAY}: {type(err).__name__}: {err}') from None
-        for st in msg.status:
+        for st in msg.status:    # type: ignore[attr-defined]  # rosbags' dynamic class
             level = int(st.level[0] if isinstance(st.level, (bytes, bytearray)) else st.level)
             out.append(QualityStatus(_LEVELS.get(level, str(level)), st.name, st.message,
                                      tuple((kv.key, kv.value) for kv in st.values)))
@@ -123,17 +123,17 @@ def summary_rows(series: ResultSeries, truth, gravity: float, truth_bag=None):
             ('gravity used by the reconstruction', f'{gravity:.5f} m/s^2')]
     if truth is not None:
         from rollover_kinematics.core.summary import Truth
-        full = Truth(series.stamps_ns[truth.index], truth.position_world, truth.q_world_base,
+        full = Truth(series.stamps_ns[truth.rows], truth.position_world, truth.q_world_base,
                      np.zeros_like(truth.position_world), np.zeros_like(truth.position_world),
                      truth.accel_world)
-        first, last = ((series.stamps_ns[truth.index[[0, -1]]] - series.stamps_ns[0])
+        first, last = ((series.stamps_ns[truth.rows[[0, -1]]] - series.stamps_ns[0])
                        * 1e-9).tolist()
         at = tuple(s for s in (1.0, 2.0, 3.0) if s < min(motion.duration_s, last))
         err = truth_errors(series.kinematics(), full, at)
         rows.append(('truth', str(truth.source)))
         for s, o, d in zip(err.at_s, err.orientation_deg, err.displacement_m):
             rows.append((f'max error up to t = {s:.1f} s', f'{o:.3g} deg, {d:.3g} m'))
-        span = ('max error, whole record' if len(truth.index) == len(series.stamps_ns) else
+        span = ('max error, whole record' if len(truth.rows) == len(series.stamps_ns) else
                 f"max error over the truth's {first:g} to {last:g} s")
         rows.append((span, f'{err.orientation_full_deg:.3g} deg, {err.displacement_full_m:.3g} m'))
     elif truth_bag is None:

@@ -55,7 +55,7 @@ class TruthSeries(NamedTuple):
     """Truth at the result stamps it shares with the reconstruction."""
 
     source: str
-    index: np.ndarray            # indices into the result arrays
+    rows: np.ndarray             # indices into the result arrays
     t: np.ndarray                # s, the result's time axis at those indices
     position_world: np.ndarray   # m
     q_world_base: np.ndarray     # scalar first, Hamilton

@@ -169,7 +169,7 @@ def euler_angle_panels(data: ReportData) -> Panels:
         r = data.truth.rpy
         tv = np.degrees(np.column_stack([np.unwrap(r[:, 0]), r[:, 1], np.unwrap(r[:, 2])]))
         # unwrap from the same branch as the reconstruction at the first shared sample
-        first = data.truth.index[0]
+        first = data.truth.rows[0]
         tv -= np.round((tv[0] - ang[first]) / 360.0) * 360.0 * np.array([1, 0, 1])
     frames = '' if data.frame == 'rep103' else ', SAE J211 body in J211 world'
     return Panels('euler_angles.png', f'Euler angles, ZYX (roll and yaw unwrapped{frames})',
@@ -267,8 +267,8 @@ def truth_errors(data: ReportData, out_dir: Path) -> str | None:
         return None
     plt = pyplot()
     s = data.series
-    att = np.degrees(quat.angle_between(s.q_world_base[truth.index], truth.q_world_base))
-    dpos = s.position_world[truth.index] - truth.position_world
+    att = np.degrees(quat.angle_between(s.q_world_base[truth.rows], truth.q_world_base))
+    dpos = s.position_world[truth.rows] - truth.position_world
     ts = _stride(len(truth.t))
     fig, axs = plt.subplots(2, 1, figsize=(9, 6), sharex=True, layout='constrained')
     for i, ax in enumerate(axs):

@@ -29,7 +29,7 @@ Run the graph so that it neither starts before this node has matched nor outruns
 A volatile reader gets only what is published after it matched (--wait-for-subscribers),
 and keep last 10 holds 10 ms of a 1 kHz topic: on a small machine such a reader loses
 the oldest messages whenever it takes none for longer (after a long tick of the
-pipeline, a late wake-up; measured here: 2359-2470 of 2501, docs/consuming.md "Rates and
+pipeline, a late wake-up; measured here: 2210-2470 of 2501, docs/consuming.md "Rates and
 bursts"). Its results are stamped with the samples' stamps, so they acknowledge them:
 with --ack-topic the graph sends at most 10 (--ack-window) outputs past the last stamp
 published here, and this node gets every message however late it runs

@@ -133,6 +133,15 @@ def test_a_topic_without_publisher_no_longer_holds_and_back_holds_only_what_foll
     assert acks.room() == 2
 
 
+def test_silence_counts_from_the_first_send_not_from_when_the_topic_joined(monkeypatch):
+    clock = [100.0]
+    monkeypatch.setattr(ack_window.time, 'monotonic', lambda: clock[0])
+    node, acks = _window(window=3)
+    clock[0] += 30.0                             # the stream starts long after the gate
+    _send(acks, [1, 2, 3])
+    assert acks.room() == 0 and node.logger.lines == []
+
+
 def test_a_silent_consumer_is_named_in_a_warning(monkeypatch):
     clock = [100.0]
     monkeypatch.setattr(ack_window.time, 'monotonic', lambda: clock[0])
@@ -153,6 +162,21 @@ def test_a_new_stream_starts_with_nothing_acknowledged():
     acks.new_stream()
     _send(acks, [1, 2])            # the next stream's stamps start lower
     assert acks.room() == 1
+
+
+def test_late_acknowledgements_of_the_previous_stream_count_for_nothing():
+    """The consumer's last acks arrive while the node ends its stream (no room() then):
+    read after new_stream they must not cover the next stream's lower stamps."""
+    node, acks = _window(window=3)
+    _send(acks, [10, 20, 30])
+    node.subs['/probe/out'].waiting = [_cdr(20), _cdr(30)]     # still queued at the end
+    acks.new_stream()
+    _send(acks, [1, 2, 3])
+    assert acks.room() == 0                    # the old 20 and 30 do not count
+    node.subs['/probe/out'].waiting = [_cdr(30)]    # one came even later: past last_sent
+    assert acks.room() == 0
+    node.subs['/probe/out'].waiting = [_cdr(2)]
+    assert acks.room() == 2                    # this stream's own still do
 
 
 @pytest.mark.parametrize('little_endian', [True, False])

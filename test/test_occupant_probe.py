@@ -3,12 +3,12 @@ causal filter, publish_rate_hz 1000, composed (the live output paced, live_pace 
 `run` sets it). As written (the ros2/examples default QoS `10`: reliable, volatile, keep
 last 10), with the graph started as its docstring says: waiting for its subscriptions
 (wait_for_subscribers) and held by its stamped results (ack_topics: at most 10 outputs
-past the last stamp it published; without, it got 2359-2470 of 2501 here,
-bench/probe_live.py). And with the graph's own QoS (reliable, transient-local, keep last
-4000: bench/probe_live.py --as-probe tl4000), which needs neither. And with `10` made to
-fall behind (it sleeps 30 ms after every 400 messages, bench/probe_live.py --stall): held
-by its acknowledgements it still gets every message; without (the control that shows the
-stalls bite) it loses hundreds.
+past the last stamp it published; without, it got 2210-2381 of 2501 composed and
+2359-2470 single here, bench/probe_live.py). And with the graph's own QoS (reliable,
+transient-local, keep last 4000: bench/probe_live.py --as-probe tl4000), which needs
+neither. And with `10` made to fall behind (it sleeps 30 ms after every 400 messages,
+bench/probe_live.py --stall): held by its acknowledgements it still gets every message;
+without (the control that shows the stalls bite) it loses hundreds.
 
 It must receive every message the integrator publishes (its count equals the integrator's
 end-of-stream count) and publish the head's acceleration by the rigid-body formula of

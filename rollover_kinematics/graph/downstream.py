@@ -63,11 +63,11 @@ class Downstream:
     def gate_params(self, own: Mapping[str, int] | None = None) -> list[tuple[str, Any]]:
         """The conditioner's and the integrator's SubscriberGate parameters; `own`: the
         graph's own subscriptions per topic (the separate layout's integrator and
-        recorder), waited for too and added to what `wait_for_subscribers` asks (else
+        recorder), added to what `wait_for_subscribers` asks of a topic it names (else
         the recorder's subscription would count as the downstream node's)."""
-        wanted = dict(own or {})
-        for topic, n in outputs.subscriber_counts(self.wait_for_subscribers).items():
-            wanted[topic] = wanted.get(topic, 0) + n
+        own = own or {}
+        wanted = {topic: n + own.get(topic, 0) for topic, n in
+                  outputs.subscriber_counts(self.wait_for_subscribers).items()}
         if not (wanted or self.ack_topics):
             return []
         gate: list[tuple[str, Any]] = [('wait_for_subscribers_s', float(self.wait_s))]

@@ -33,6 +33,7 @@ from rollover_kinematics.io import provenance
 from rollover_kinematics.io.fsutil import check_output, publish_dir
 from rollover_kinematics.io.mcap_writer import not_a_bag_dir
 from rollover_kinematics.io.params import load_params
+from rollover_kinematics.io.recording import recorded_topics
 
 PACKAGE_PARENT = Path(__file__).resolve().parents[2]
 
@@ -77,15 +78,17 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
                    foxglove: str | None = None,
                    downstream: Downstream = NO_DOWNSTREAM,
                    live_pace: float | None = None,
-                   point_names: Sequence[str] = ()) -> dict[str, list[str]]:
+                   recorded: Sequence[str] | None = None) -> dict[str, list[str]]:
     """{node process name: argv} of the graph (player last); with `foxglove` ([HOST:]PORT)
     also foxglove_bridge, which the player waits for (and it for a viewer, at most
     FOXGLOVE_WAIT_S). `downstream` (graph/downstream.py): the conditioner and the
     integrator take no input (and the player, which waits for them, does not start)
     until those of their output topics have their matched subscriptions and the ack
     topics a publisher, at most `downstream.wait_s` (then they exit 2 naming the topic);
-    the integrator is held by the ack topics' stamps; in the separate layout they also
-    wait for the graph's own subscriptions (`separate_subscriptions`). `live_pace` (rate > 0):
+    the integrator is held by the ack topics' stamps; in the separate layout a count asked
+    of a topic comes on top of the graph's own subscriptions of it (`separate_subscriptions`:
+    the integrator's, and the recorder's of `recorded`, the topics it records; None: not
+    known, not counted). `live_pace` (rate > 0):
     the conditioner's and integrator's (None: LIVE_PACE x rate; 0: not paced)."""
     if layout not in LAYOUTS:
         raise RunError(f'--layout must be one of {", ".join(LAYOUTS)}', 2)
@@ -103,9 +106,9 @@ def graph_commands(source: Path, out: Path, params: Path | None, rate: float,
     integrator = [_p('publish_rate_hz', float(publish_rate))]
     player_wait_s = PLAYER_WAIT_S
     own = None
-    if layout == 'separate':    # (a recorder given other topics: only the integrator's)
+    if layout == 'separate':    # (a recorder given other topics here: not counted)
         custom = any(a.startswith('topics:=') for a in (extra or {}).get('bag_recorder', []))
-        own = separate_subscriptions(point_names, recorder=not custom)
+        own = separate_subscriptions(() if custom else recorded)
     gate = [_p(name, value) for name, value in downstream.gate_params(own)]
     if gate:
         player_wait_s = max(player_wait_s, float(downstream.wait_s) + PLAYER_WAIT_S)
@@ -161,21 +164,13 @@ def _stream_params(rate: float, filter_mode: str | None,
     return out
 
 
-def separate_subscriptions(point_names: Sequence[str] = (),
-                           recorder: bool = True) -> dict[str, int]:
+def separate_subscriptions(recorded: Sequence[str] | None = ()) -> dict[str, int]:
     """The separate layout's own subscriptions of the data topics: the integrator's of
-    /rollover/imu_filtered and (`recorder`) the recorder's of every recorded output
-    (`point_names`: the body points'). The conditioner and the integrator wait for them
-    before they take input: a subscription matched late gets only the last DATA_DEPTH
-    samples of a transient-local history (a loaded test suite once lost 483 of 10 001
-    that way, probably so)."""
+    /rollover/imu_filtered and the recorder's of each of `recorded` (None: not known)."""
     from rollover_kinematics.io import outputs
     own = {outputs.IMU_FILTERED_TOPIC: 1}
-    for topic in outputs.output_topics(None, tuple(point_names), recorded=True) \
-            if recorder else ():
-        if topic.row.publisher in (outputs.CONDITIONER, outputs.INTEGRATOR) and \
-                topic.topic not in outputs.LATCHED_TOPICS:
-            own[topic.topic] = own.get(topic.topic, 0) + 1
+    for topic in recorded or ():
+        own[topic] = own.get(topic, 0) + 1
     return own
 
 
@@ -482,7 +477,8 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
 
     source, out = Path(source), Path(out)
     check_options(rate, publish_rate, timeout_s, domain_id, foxglove, live_pace)
-    point_names = _check_run(source, out, params, imu_topic, overwrite, layout, downstream)
+    recorder_topics = _check_run(source, out, params, imu_topic, overwrite, layout,
+                                 downstream)
     env = child_env(domain_id)
     staging: Path | None = None
     graph: Graph | None = None
@@ -497,7 +493,7 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
         commands = graph_commands(source, recorded, params, rate, filter_mode, publish_rate,
                                   layout, imu_topic, False, extra=extra, foxglove=foxglove,
                                   downstream=downstream, live_pace=live_pace,
-                                  point_names=point_names)
+                                  recorded=recorder_topics)
         graph = Graph(commands, env, echo, require_end=True)
         # if `run` dies, the recorder itself moves its bag to OUT.incomplete (node_main)
         # (the recorder process, or imu_pipeline recording in its own process)
@@ -531,16 +527,19 @@ def run_graph(source: Path, out: Path, params: Path | None = None, rate: float =
 
 
 def _check_run(source: Path, out: Path, params: Path | None, imu_topic: str, overwrite: bool,
-               layout: str, downstream: Downstream) -> tuple[str, ...]:
+               layout: str, downstream: Downstream) -> tuple[str, ...] | None:
     """run_graph's checks of its input, output, parameter file and options before anything
-    starts: one line each, exit status 2. Returns the parameters' body point names."""
+    starts: one line each, exit status 2. Returns the topics the recorder records (None:
+    the parameter file chooses them)."""
     check_input(source, imu_topic)
     check_output(out, (source, params), overwrite, not_a_bag_dir)   # OutputError, exit 2
-    reconstruction, _ = load_params(params)   # checked here, one line naming file and key
+    reconstruction, node_values = load_params(params)   # checked: one line naming file, key
     downstream.check(reconstruction.point_names)
     if layout not in LAYOUTS:
         raise RunError(f'--layout must be one of {", ".join(LAYOUTS)}', 2)
-    return tuple(reconstruction.point_names)
+    if 'topics' in node_values:
+        return None
+    return tuple(recorded_topics(reconstruction.point_names))
 
 
 def _clean_up(staging: Path, out: Path, text: str, bad_input: bool) -> tuple[str, list[str]]:

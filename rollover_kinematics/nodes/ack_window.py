@@ -153,6 +153,10 @@ class AckWindow:
             return
         self.last_sent = int(stamps[-1])
         if any(t.live for t in self.topics):
+            if not len(self.pending):      # nothing waited: silence is counted from now
+                now = time.monotonic()
+                for topic in self.topics:
+                    topic.t_ack = now
             self.pending = np.concatenate([self.pending, np.asarray(stamps, np.int64)])
 
     def room(self) -> int:
@@ -169,7 +173,11 @@ class AckWindow:
                 continue
             self.messages.clear()
             if topic.sub.take(ACK_DEPTH, self.messages):
-                stamps = [header_stamp_ns(m) for m in self.messages if len(m) >= 12]
+                # a stamp past the last one sent is not of this stream (a late
+                # acknowledgement of the previous one, whose stamps may run higher)
+                stamps = [t for t in (header_stamp_ns(m) for m in self.messages
+                                      if len(m) >= 12)
+                          if self.last_sent is not None and t <= self.last_sent]
                 stamp = max(stamps) if stamps else None
                 if stamp is not None and (topic.acked is None or stamp > topic.acked):
                     topic.acked, topic.t_ack = stamp, now
@@ -206,8 +214,14 @@ class AckWindow:
         """A new stream: nothing of it sent or acknowledged yet."""
         self.pending = self.pending[:0]
         self.last_sent = None
+        now = time.monotonic()
         for topic in self.topics:
             topic.acked = topic.floor = None
+            topic.t_ack = now
+            if topic.sub is not None:      # what the previous stream's consumer still said
+                self.messages.clear()
+                while topic.sub.take(ACK_DEPTH, self.messages):
+                    self.messages.clear()
 
     def destroy(self) -> None:
         for topic in self.topics:

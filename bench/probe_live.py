@@ -90,8 +90,8 @@ def as_probe(qos: str, executor: str = 'default', stall: str | None = None) -> N
                 if received[0] % every == 0:
                     time.sleep(stall_s)
                 callback(msg)
-            return original(self, msg_type, topic, stalling, profile, **kwargs)
-        if trace:
+            callback = stalling
+        if trace:       # outermost: the time a message was taken, before any stall
             key = topic.rsplit('/', 1)[-1]
 
             def traced(msg, callback=callback, key=key):
@@ -99,7 +99,7 @@ def as_probe(qos: str, executor: str = 'default', stall: str | None = None) -> N
                 arrivals.append((key, stamp.sec * 1_000_000_000 + stamp.nanosec,
                                  time.time_ns(), time.process_time_ns()))
                 callback(msg)
-            return original(self, msg_type, topic, traced, profile, **kwargs)
+            callback = traced
         return original(self, msg_type, topic, callback, profile, **kwargs)
     if trace:
         import atexit

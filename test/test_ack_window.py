@@ -11,7 +11,8 @@ pytest.importorskip('rclpy')
 
 from rollover_kinematics.errors import NodeError
 from rollover_kinematics.nodes import ack_window
-from rollover_kinematics.nodes.ack_window import NO_LIMIT, AckWindow, header_stamp_ns
+from rollover_kinematics.io.cdr import header_stamp_ns
+from rollover_kinematics.nodes.ack_window import NO_LIMIT, AckWindow
 
 ACCEL = 'geometry_msgs/msg/AccelStamped'
 
@@ -183,6 +184,7 @@ def test_late_acknowledgements_of_the_previous_stream_count_for_nothing():
 def test_the_stamp_is_read_from_cdr_of_either_byte_order(little_endian):
     stamp = 1_700_000_123 * 1_000_000_000 + 456_789_012
     assert header_stamp_ns(_cdr(stamp, little_endian)) == stamp
+    assert header_stamp_ns(_cdr(stamp, little_endian)[:11]) is None     # no room for one
 
 
 def test_an_ack_topic_without_a_header_first_is_refused():

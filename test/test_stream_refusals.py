@@ -141,6 +141,20 @@ def test_run_refuses_bad_arguments_before_starting(bad, tmp_path, args, reason):
     _nothing_left(out)
 
 
+def _never_starts(bad, tmp_path, layout: str, args: list[str]) -> str:
+    """`run` with `args` and a 3 s timeout: exit 2, no traceback, the player never started,
+    nothing left; its last line."""
+    bags, params = bad
+    out = tmp_path / 'out'
+    proc = _run(str(bags['one']), '-o', str(out), '--params', str(params), '--layout', layout,
+                *args, '--wait-for-subscribers-timeout', '3')
+    assert proc.returncode == 2, proc.stderr[-4000:]
+    assert 'Traceback' not in proc.stderr, proc.stderr[-4000:]
+    assert 'playing' not in proc.stderr     # the player never started
+    _nothing_left(out)
+    return proc.stderr.strip().splitlines()[-1]
+
+
 @pytest.mark.ros
 @pytest.mark.parametrize('layout, node, matched, wanted', [
     ('composed', 'imu_pipeline', 0, 2), ('separate', 'kinematics_integrator', 1, 3)])
@@ -150,19 +164,10 @@ def test_run_waiting_for_subscribers_that_never_come_names_the_topic_with_exit_2
     graph's own (the separate layout's recorder is 1 more, waited for too), so the stream
     never starts; after the timeout one line names the node and the topic, exit 2,
     nothing left."""
-    bags, params = bad
-    out = tmp_path / 'out'
-    proc = _run(str(bags['one']), '-o', str(out), '--params', str(params), '--layout', layout,
-                '--wait-for-subscribers', '/rollover/euler=2',
-                '--wait-for-subscribers-timeout', '3')
-    assert proc.returncode == 2, proc.stderr[-4000:]
-    assert 'Traceback' not in proc.stderr, proc.stderr[-4000:]
-    last = proc.stderr.strip().splitlines()[-1]
+    last = _never_starts(bad, tmp_path, layout, ['--wait-for-subscribers', '/rollover/euler=2'])
     assert last == (f'rollover-kinematics run: error: node {node} exited with status 2: '
                     f'/rollover/euler: {matched} of {wanted} subscriptions matched after 3 s '
                     '(wait_for_subscribers)'), last
-    assert 'playing' not in proc.stderr     # the player never started
-    _nothing_left(out)
 
 
 @pytest.mark.ros
@@ -171,18 +176,10 @@ def test_run_waiting_for_an_ack_topic_nobody_publishes_names_it_with_exit_2(
         bad, tmp_path, layout):
     """--ack-topic: nobody publishes /occupant/head/accel, so the stream never starts
     (nodes/ack_window.py); after the timeout one line names the topic, exit 2."""
-    bags, params = bad
-    out = tmp_path / 'out'
-    proc = _run(str(bags['one']), '-o', str(out), '--params', str(params), '--layout', layout,
-                '--ack-topic', '/occupant/head/accel', '--wait-for-subscribers-timeout', '3')
-    assert proc.returncode == 2, proc.stderr[-4000:]
-    assert 'Traceback' not in proc.stderr, proc.stderr[-4000:]
-    last = proc.stderr.strip().splitlines()[-1]
+    last = _never_starts(bad, tmp_path, layout, ['--ack-topic', '/occupant/head/accel'])
     assert last == ('rollover-kinematics run: error: node imu_pipeline exited with status 2: '
                     '/occupant/head/accel: 0 of 1 publishers matched after 3 s (ack_topics, '
                     'waited for wait_for_subscribers_s)'), last
-    assert 'playing' not in proc.stderr     # the player never started
-    _nothing_left(out)
 
 
 def test_run_refuses_an_unreadable_input_before_starting(tmp_path):

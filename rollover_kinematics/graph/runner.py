@@ -29,7 +29,7 @@ from rollover_kinematics.errors import RolloverError, RunError
 from rollover_kinematics.graph.downstream import NO_DOWNSTREAM, Downstream
 from rollover_kinematics.graph.ros_env import loopback_ros_env
 from rollover_kinematics.graph.shm import fastdds_shm_names, remove_dead_shm
-from rollover_kinematics.io import provenance
+from rollover_kinematics.io import outputs, provenance
 from rollover_kinematics.io.fsutil import check_output, publish_dir
 from rollover_kinematics.io.mcap_writer import not_a_bag_dir
 from rollover_kinematics.io.params import load_params
@@ -167,7 +167,6 @@ def _stream_params(rate: float, filter_mode: str | None,
 def separate_subscriptions(recorded: Sequence[str] | None = ()) -> dict[str, int]:
     """The separate layout's own subscriptions of the data topics: the integrator's of
     /rollover/imu_filtered and the recorder's of each of `recorded` (None: not known)."""
-    from rollover_kinematics.io import outputs
     own = {outputs.IMU_FILTERED_TOPIC: 1}
     for topic in recorded or ():
         own[topic] = own.get(topic, 0) + 1

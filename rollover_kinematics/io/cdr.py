@@ -21,6 +21,7 @@ message (for the typestore fallback) and the NamedTuple of decoded arrays;
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
 from functools import lru_cache
 from inspect import Parameter, Signature
@@ -70,6 +71,7 @@ __all__ = [
     'encode_odometry',
     'encode_quaternion_stamped',
     'encode_vector3_stamped',
+    'header_stamp_ns',
     'header_stamps',
     'jazzy_typestore',
     'split_stamps',
@@ -244,6 +246,16 @@ def split_stamps(stamps_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         msg = 'Stamps out of range: builtin_interfaces/Time.sec is an int32.'
         raise CdrError(msg)
     return sec.astype(np.int32), nanosec.astype(np.uint32)
+
+
+def header_stamp_ns(message: bytes | memoryview) -> int | None:
+    """The header stamp (ns) of one CDR message that starts with a std_msgs/Header, of
+    either byte order (the encapsulation's second byte: 1 little endian, 0 big); None for
+    one too short to hold it."""
+    if len(message) < 12:
+        return None
+    sec, nanosec = struct.unpack_from('<iI' if message[1] == 1 else '>iI', message, 4)
+    return sec * _NS_PER_S + nanosec
 
 
 def header_stamps(messages: Sequence[bytes | memoryview] | CdrBlock) -> np.ndarray:

@@ -28,7 +28,6 @@ integrator's tick (publishing.PolledSubscription): only their stamps are read.
 """
 from __future__ import annotations
 
-import struct
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -37,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from rollover_kinematics.errors import NodeError
+from rollover_kinematics.io.cdr import header_stamp_ns
 from rollover_kinematics.nodes.publishing import PolledSubscription, message_class
 
 ACK_DEPTH = 100            # the ack subscription's history (only the latest stamp matters)
@@ -44,13 +44,6 @@ LOOKUP_S = 0.1             # how often a topic without subscription yet is looke
 PUBLISHERS_CHECK_S = 0.5   # how often the ack topics' publishers are counted
 SILENT_WARN_S = 5.0        # nothing acknowledged this long while samples wait: a warning
 NO_LIMIT = sys.maxsize     # room while no ack topic holds the stream
-
-
-def header_stamp_ns(message: bytes) -> int:
-    """The header stamp (ns) of a CDR message that starts with a std_msgs/Header (either
-    byte order: the encapsulation's second byte is 1 for little endian)."""
-    sec, nanosec = struct.unpack_from('<iI' if message[1] == 1 else '>iI', message, 4)
-    return sec * 1_000_000_000 + nanosec
 
 
 class AckTopic:
@@ -175,9 +168,9 @@ class AckWindow:
             if topic.sub.take(ACK_DEPTH, self.messages):
                 # a stamp past the last one sent is not of this stream (a late
                 # acknowledgement of the previous one, whose stamps may run higher)
-                stamps = [t for t in (header_stamp_ns(m) for m in self.messages
-                                      if len(m) >= 12)
-                          if self.last_sent is not None and t <= self.last_sent]
+                stamps = [t for t in map(header_stamp_ns, self.messages)
+                          if t is not None and self.last_sent is not None
+                          and t <= self.last_sent]
                 stamp = max(stamps) if stamps else None
                 if stamp is not None and (topic.acked is None or stamp > topic.acked):
                     topic.acked, topic.t_ack = stamp, now
